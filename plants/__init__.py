@@ -1,0 +1,51 @@
+"""Plants: the physics and simulators that controllers act on.
+
+Each plant is a :class:`gymnasium.Env` whose ``step`` is one control interval, with a
+:class:`~plants.spec.PlantSpec` in ``env.plant_spec`` and a casadi model from ``env.model()``.
+
+>>> import plants
+>>> plants.names()
+['datacenter', 'single-zone']
+>>> env = plants.make("datacenter", city="SF", days=7)
+"""
+from __future__ import annotations
+
+import importlib
+
+from .spec import PlantModel, PlantSpec, Transition
+
+__all__ = ["names", "make", "PlantSpec", "PlantModel", "Transition"]
+
+# name -> "module:class"; a new plant is one module plus one line here.
+_REGISTRY = {
+    "datacenter": "plants.datacenter:DataCenterPlant",
+    "single-zone": "plants.single_zone:SingleZonePlant",
+}
+
+
+def names() -> list[str]:
+    """Names accepted by :func:`make`, in registry order."""
+    return list(_REGISTRY)
+
+
+def plant_class(name: str):
+    """The class registered under ``name``; ``ValueError`` listing valid names otherwise."""
+    try:
+        target = _REGISTRY[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown plant {name!r}; available plants: {names()}") from None
+    module, cls = target.split(":")
+    return getattr(importlib.import_module(module), cls)
+
+
+def make(name: str, **options):
+    """Build the plant ``name`` with keyword ``options`` (see each plant's docstring).
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not a registered plant.
+    TypeError
+        If an option is not understood by that plant.
+    """
+    return plant_class(name)(**options)

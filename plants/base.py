@@ -1,0 +1,175 @@
+"""Machinery shared by every plant: the gymnasium ``Env`` skeleton.
+
+:class:`PlantEnv` owns what is the same for all plants: the episode clock, seeding, the
+disturbance table drawn at ``reset``, checking actions (shape, NaN, bounds), the perfect
+forecast handed to controllers, and refusing to return a non-finite observation. A concrete
+plant supplies its :class:`~plants.spec.PlantSpec`, how it draws disturbances, its initial
+state, one physics step and its casadi model.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from .spec import PlantModel, PlantSpec
+
+__all__ = ["PlantEnv", "reject_unknown_options"]
+
+
+def reject_unknown_options(kind: str, options: dict, allowed) -> None:
+    """Raise ``TypeError`` naming every keyword in ``options`` that is not in ``allowed``."""
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise TypeError(f"{kind} got unknown option(s) {unknown}; "
+                        f"valid options are {sorted(allowed)}")
+
+
+class PlantEnv(gym.Env):
+    """Base class of the toolkit's plants.
+
+    Subclasses set ``plant_spec`` and implement :meth:`_draw_disturbances`,
+    :meth:`_initial_state`, :meth:`_advance` and :meth:`model`.
+
+    Parameters
+    ----------
+    days : float
+        Episode length in days; the episode is truncated after ``days * steps_per_day`` steps.
+    start_day : int
+        Day of the year (0 = 1 January) the episode starts at midnight.
+    lookahead_steps : int
+        Extra disturbance rows drawn beyond the episode so forecasts near its end are full.
+    """
+
+    metadata = {"render_modes": []}
+    plant_spec: PlantSpec
+
+    def __init__(self, *, days: float, start_day: int, lookahead_steps: int):
+        super().__init__()
+        if not np.isfinite(days) or days <= 0:
+            raise ValueError(f"days must be a positive number, got {days!r}")
+        if int(start_day) != start_day or start_day < 0:
+            raise ValueError(f"start_day must be a non-negative integer, got {start_day!r}")
+        spec = self.plant_spec
+        self.steps_per_day = int(round(86400.0 / spec.control_interval))
+        self.n_steps = int(round(days * self.steps_per_day))
+        if self.n_steps < 1:
+            raise ValueError(f"days={days} is shorter than one control step")
+        self.days = float(days)
+        self.start_day = int(start_day)
+        self.lookahead_steps = int(lookahead_steps)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (spec.n_obs,), np.float64)
+        self.action_space = gym.spaces.Box(spec.low, spec.high, (spec.n_act,), np.float64)
+        self._low, self._high = spec.action_low, spec.action_high
+        self._k = 0
+        self._d = None          # disturbance table, drawn at reset
+        self._last_action = np.array(spec.nominal_action, dtype=float)
+
+    # ----------------------------------------------------------------- to be provided by plants
+    def _draw_disturbances(self, rng: np.random.Generator) -> np.ndarray:
+        """Disturbance table of shape ``(n_steps + lookahead_steps, nd)``, one row per step."""
+        raise NotImplementedError
+
+    def _initial_state(self, rng: np.random.Generator) -> np.ndarray:
+        raise NotImplementedError
+
+    def _advance(self, action: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, float, dict]:
+        """Integrate one control interval from ``self._x``; return (obs, reward, extra info)."""
+        raise NotImplementedError
+
+    def _observe_initial(self) -> np.ndarray:
+        """Observation at reset (before any step)."""
+        raise NotImplementedError
+
+    def model(self, mismatch: float = 0.0, seed: int | None = None) -> PlantModel:
+        raise NotImplementedError
+
+    # ----------------------------------------------------------------------- gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if options:
+            reject_unknown_options("reset()", options, ())
+        self._k = 0
+        self._d = self._draw_disturbances(self.np_random)
+        self._x = self._initial_state(self.np_random)
+        self._last_action = np.array(self.plant_spec.nominal_action, dtype=float)
+        obs = self._checked(self._observe_initial(), "reset")
+        return obs, self._info({})
+
+    def step(self, action):
+        if self._d is None:
+            raise RuntimeError(f"{self.plant_spec.name}: call reset() before step()")
+        if self._k >= self.n_steps:
+            raise RuntimeError(f"{self.plant_spec.name}: the episode ended after {self.n_steps} "
+                               "steps; call reset() to start a new one")
+        requested = self.check_action(action).tolist()
+        # Actuators saturate at their bounds (plain floats: this is the hot path).
+        clipped = [lo if v < lo else (hi if v > hi else v)
+                   for v, lo, hi in zip(requested, self._low, self._high)]
+        a = np.array(clipped)
+        obs, reward, extra = self._advance(a, self._d[self._k])
+        self._k += 1
+        self._last_action = a
+        obs = self._checked(obs, f"step {self._k - 1}")
+        extra["saturated"] = clipped != requested
+        truncated = self._k >= self.n_steps
+        return obs, float(reward), False, truncated, self._info(extra)
+
+    # ------------------------------------------------------------------------ helpers
+    def check_action(self, action) -> np.ndarray:
+        """Return ``action`` as a float array, or raise naming what is wrong with it."""
+        spec = self.plant_spec
+        try:
+            a = np.asarray(action, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError(f"{spec.name}: action must be numeric, got {action!r}") from None
+        if a.shape != (spec.n_act,):
+            raise ValueError(f"{spec.name}: action must have shape ({spec.n_act},) for "
+                             f"{list(spec.action_names)}, got shape {a.shape}")
+        if not math.isfinite(a.sum()):      # NaN and inf propagate through the sum
+            bad = [n for n, v in zip(spec.action_names, a) if not np.isfinite(v)]
+            raise ValueError(f"{spec.name}: action has non-finite values for {bad}: {a}")
+        return a
+
+    def forecast(self, n_steps: int) -> np.ndarray:
+        """Perfect forecast of the disturbances for the current step and the next ``n_steps - 1``.
+
+        Returns an array of shape ``(n_steps, nd)`` in the model's disturbance units. Rows past
+        the drawn table repeat its last row.
+        """
+        if self._d is None:
+            raise RuntimeError("call reset() before forecast()")
+        n_steps = int(n_steps)
+        if n_steps <= 0:
+            return np.empty((0, self._d.shape[1]))
+        idx = np.minimum(np.arange(self._k, self._k + n_steps), len(self._d) - 1)
+        return self._d[idx].copy()
+
+    @property
+    def step_index(self) -> int:
+        """Number of steps taken in the current episode."""
+        return self._k
+
+    @property
+    def time_s(self) -> float:
+        """Seconds since midnight of 1 January at the start of the current step."""
+        return self.start_day * 86400.0 + self._k * self.plant_spec.control_interval
+
+    def _info(self, extra: dict) -> dict[str, Any]:
+        t = self.time_s
+        info = {"step": self._k, "time_s": t, "hour_of_day": (t % 86400.0) / 3600.0,
+                "day_of_year": int(t // 86400.0),
+                "disturbance": self._d[min(self._k, len(self._d) - 1)].copy(),
+                "previous_action": self._last_action.copy()}
+        info.update(extra)
+        return info
+
+    def _checked(self, obs: np.ndarray, where: str) -> np.ndarray:
+        obs = np.asarray(obs, dtype=float)
+        if not math.isfinite(obs.sum()):
+            bad = [n for n, v in zip(self.plant_spec.observation_names, obs) if not np.isfinite(v)]
+            raise FloatingPointError(f"{self.plant_spec.name}: non-finite observation {bad} at "
+                                     f"{where}; state {self._x}")
+        return obs

@@ -486,6 +486,7 @@ class DataCenterPlant(PlantEnv):
                      "decision_ms_p95", "train_env_steps"),
         power_observations=("P_ite", "P_hvac"),
         reference_power="P_ite",
+        control_loops=(("T_west", "TS_west", 1), ("T_east", "TS_east", 1)),
         description="two-zone data center (fast physics model of the EnergyPlus example)",
     )
     disturbance_names = ("T_out", "T_dew", "L_west", "L_east")
@@ -623,11 +624,13 @@ class DataCenterPlant(PlantEnv):
         return _apply_step(operator, b, state)
 
     def _reward(self, temps, total_power):
-        lo, hi = 22.0, 25.0
+        """The paper's reward (FACTS.md §1) for the zone temperatures and total power in W."""
+        lo, hi = self.plant_spec.comfort_band["T_west"]
+        target = self.plant_spec.comfort_target["T_west"]
         r = 0.0
         for t in temps:
             outside = lo - t if t < lo else (t - hi if t > hi else 0.0)
-            r += math.exp(-0.5 * (t - 23.5) ** 2) - 0.1 * outside
+            r += math.exp(-0.5 * (t - target) ** 2) - 0.1 * outside
         return r - 1e-5 * total_power
 
     def stored_energy(self) -> float:

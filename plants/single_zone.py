@@ -63,7 +63,7 @@ import numpy as np
 from .base import PlantEnv, reject_unknown_options
 from .spec import PlantModel, PlantSpec
 
-__all__ = ["SingleZonePlant", "NOMINAL_PARAMS", "UNCERTAIN_PARAMS", "equilibrium"]
+__all__ = ["SingleZonePlant", "NOMINAL_PARAMS", "UNCERTAIN_PARAMS", "NOMINAL_DISTURBANCE", "equilibrium"]
 
 _W_PER_BTUH = 0.29307107       # 1 Btu/h in W
 _W_PER_HP = 745.69987          # 1 mechanical horsepower in W
@@ -415,6 +415,7 @@ class SingleZonePlant(PlantEnv):
                      "decision_ms_p95", "train_env_steps"),
         power_observations=("P_fan", "P_chw"),
         reference_power=None,
+        control_loops=(("T3", "gpm", -1),),
         description="Single-zone VAV air handler with chilled-water coil (literature ODE, "
                     "degF / Btu/h / cfm / gpm)",
     )

@@ -55,7 +55,12 @@ class PlantSpec:
         Observation names that are electric powers in W; their sum is the plant's total power.
     reference_power : str or None
         Observation whose energy is the "useful" load for a PUE-like ratio (``"P_ite"`` for the
-        data center), or ``None`` when no such ratio exists.
+        data center), or ``None`` when no such ratio exists. Every other power observation is
+        HVAC power.
+    control_loops : tuple of (str, str, int)
+        The natural single-loop pairings ``(controlled observation, action, sign)`` used by
+        PID-type controllers; ``sign`` is +1 when raising the action raises the observation at
+        steady state, -1 when it lowers it.
     description : str
         One line for tables and plots.
     """
@@ -75,6 +80,7 @@ class PlantSpec:
     kpi_columns: tuple = ()
     power_observations: tuple = ()
     reference_power: str | None = None
+    control_loops: tuple = ()
     description: str = ""
 
     def __post_init__(self):
@@ -104,6 +110,12 @@ class PlantSpec:
                            {k: (float(lo), float(hi)) for k, (lo, hi) in self.comfort_band.items()})
         object.__setattr__(self, "comfort_target",
                            {k: float(v) for k, v in self.comfort_target.items()})
+        for loop in self.control_loops:
+            obs, act, sign = loop
+            self.obs_index(obs), self.action_index(act)
+            if sign not in (-1, 1):
+                raise ValueError(f"control loop {loop}: sign must be +1 or -1")
+        object.__setattr__(self, "control_loops", tuple(tuple(l) for l in self.control_loops))
         object.__setattr__(self, "kpi_columns", tuple(self.kpi_columns))
         object.__setattr__(self, "power_observations", tuple(self.power_observations))
 
@@ -130,6 +142,11 @@ class PlantSpec:
     def max_change(self) -> np.ndarray:
         """Per-step rate limits as an array (action units per step)."""
         return np.asarray(self.action_max_change, dtype=float)
+
+    @property
+    def hvac_power_observations(self) -> tuple:
+        """Power observations that are HVAC (all but ``reference_power``)."""
+        return tuple(n for n in self.power_observations if n != self.reference_power)
 
     def obs_index(self, name: str) -> int:
         """Position of observation ``name``; a clear error if the plant has no such sensor."""

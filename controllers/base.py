@@ -1,0 +1,100 @@
+"""The controller protocol and a small base class that validates options.
+
+Every controller, from a fixed action to the neural-dynamics MPC, is driven the same way by
+:func:`toolkit.rollout`: ``reset`` once per episode with the plant's spec (and its model, for
+model-based control), ``act`` every step to get an *absolute* action in plant units, and
+``observe`` after every step with what happened (learners use it; others ignore it).
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping, Protocol, runtime_checkable
+
+import numpy as np
+
+from plants.spec import PlantModel, PlantSpec, Transition
+
+__all__ = ["Controller", "BaseController"]
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What :func:`toolkit.rollout` needs from a controller.
+
+    Attributes
+    ----------
+    name : str
+        Label used in result tables.
+    forecast_steps : int
+        How many steps of disturbance forecast ``act`` wants in ``info["forecast"]`` (0: none).
+    train_env_steps : int
+        Environment steps this controller has learned from (0 for non-learners).
+    """
+
+    name: str
+
+    def reset(self, spec: PlantSpec, model: PlantModel | None, seed: int | None) -> None:
+        """Prepare for a new episode on the plant described by ``spec``."""
+
+    def act(self, obs: np.ndarray, info: Mapping[str, Any]) -> np.ndarray:
+        """Absolute action in plant units for observation ``obs``."""
+
+    def observe(self, transition: Transition) -> None:
+        """Receive the outcome of the last step (learners only)."""
+
+
+class BaseController:
+    """Convenience base: option validation, spec bookkeeping, no-op ``observe``.
+
+    Subclasses declare ``OPTIONS = {name: default}``; ``__init__`` rejects any other keyword,
+    and each option becomes an attribute. They implement :meth:`act` and may extend
+    :meth:`reset` (call ``super().reset(...)`` first).
+    """
+
+    name = "controller"
+    OPTIONS: dict = {}
+    forecast_steps = 0
+    needs_model = False
+
+    def __init__(self, **options):
+        unknown = sorted(set(options) - set(self.OPTIONS) - {"name"})
+        if unknown:
+            raise TypeError(f"controller {self.name!r} got unknown option(s) {unknown}; "
+                            f"valid options are {sorted(self.OPTIONS)}")
+        for key, default in self.OPTIONS.items():
+            setattr(self, key, options.get(key, default))
+        if "name" in options:
+            self.name = str(options["name"])
+        self.options = dict(options)
+        self.spec: PlantSpec | None = None
+        self.model: PlantModel | None = None
+        self.train_env_steps = 0
+
+    def reset(self, spec: PlantSpec, model: PlantModel | None = None,
+              seed: int | None = None) -> None:
+        if self.needs_model and model is None:
+            raise ValueError(f"controller {self.name!r} needs a plant model, and plant "
+                             f"{spec.name!r} provided none")
+        self.spec = spec
+        self.model = model
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs: np.ndarray, info: Mapping[str, Any]) -> np.ndarray:
+        raise NotImplementedError
+
+    def observe(self, transition: Transition) -> None:
+        return None
+
+    def _vector_option(self, value, length: int, what: str) -> np.ndarray:
+        """An option given as a scalar or a sequence, as a checked float array of ``length``."""
+        arr = np.broadcast_to(np.asarray(value, dtype=float), (length,)).copy() \
+            if np.ndim(value) == 0 else np.asarray(value, dtype=float)
+        if arr.shape != (length,):
+            raise ValueError(f"controller {self.name!r}: {what} must have {length} entries, "
+                             f"got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"controller {self.name!r}: {what} has non-finite entries {arr}")
+        return arr
+
+    def __repr__(self) -> str:
+        opts = ", ".join(f"{k}={v!r}" for k, v in self.options.items())
+        return f"{type(self).__name__}({opts})"

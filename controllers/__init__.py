@@ -1,0 +1,53 @@
+"""Controllers: decision makers that map an observation to an absolute action.
+
+>>> import controllers
+>>> controllers.names()
+['constant', 'rule-based', 'pid']
+>>> ctrl = controllers.make("pid", kp=0.5)
+
+Every controller follows :class:`~controllers.base.Controller`: ``reset(spec, model, seed)``,
+``act(obs, info) -> action`` and ``observe(transition)``.
+"""
+from __future__ import annotations
+
+import importlib
+
+from .base import BaseController, Controller
+
+__all__ = ["names", "make", "Controller", "BaseController"]
+
+# name -> "module:class"; a new controller is one module plus one line here.
+_REGISTRY = {
+    "constant": "controllers.baselines:ConstantController",
+    "rule-based": "controllers.baselines:RuleBasedController",
+    "pid": "controllers.pid:PIDController",
+}
+
+
+def names() -> list[str]:
+    """Names accepted by :func:`make`, in registry order."""
+    return list(_REGISTRY)
+
+
+def controller_class(name: str):
+    """The class registered under ``name``; ``ValueError`` listing valid names otherwise."""
+    try:
+        target = _REGISTRY[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown controller {name!r}; available controllers: "
+                         f"{names()}") from None
+    module, cls = target.split(":")
+    return getattr(importlib.import_module(module), cls)
+
+
+def make(name: str, **options) -> Controller:
+    """Build controller ``name`` with keyword ``options`` (see each controller's docstring).
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not a registered controller.
+    TypeError
+        If an option is not understood by that controller.
+    """
+    return controller_class(name)(**options)

@@ -1,0 +1,17 @@
+"""Experiments: rollouts behind one safety layer, KPIs, comparisons, results and the CLI.
+
+>>> import toolkit
+>>> results = toolkit.compare("datacenter", ["rule-based", "pid"],
+...                           [toolkit.Scenario(city="SF", days=1)], progress=False)
+>>> sorted(results.table["controller"])
+['pid', 'rule-based']
+"""
+from .compare import CompareError, RolloutTask, compare, run_task
+from .results import Results
+from .rollout import RolloutError, RolloutResult, build_plant, rollout
+from .safety import SafetyLayer, SafetyResult
+from .scenario import Scenario
+
+__all__ = ["compare", "rollout", "Scenario", "Results", "SafetyLayer", "SafetyResult",
+           "RolloutResult", "RolloutError", "CompareError", "RolloutTask", "run_task",
+           "build_plant"]

@@ -1,0 +1,120 @@
+"""The ``toolkit`` command: run comparisons from the shell.
+
+Examples
+--------
+``toolkit compare`` runs the default comparison (the data center, a week in San Francisco);
+``toolkit compare --plant single-zone --days 1 --controllers pid,constant --out out/``;
+``toolkit list`` shows the plants, controllers and bundled cities.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from concurrent.futures import ProcessPoolExecutor
+
+import pandas as pd
+
+__all__ = ["main", "build_parser", "DEFAULT_CONTROLLERS"]
+
+#: Controllers of the default comparison (``toolkit compare`` with no ``--controllers``).
+DEFAULT_CONTROLLERS = ("constant", "rule-based", "pid")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="toolkit", description="HVAC control research toolkit: compare learned and "
+        "model-based controllers on the same plants and weather.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    cmp_ = sub.add_parser("compare", help="run controllers on scenarios and print KPIs",
+                          description="Run every controller on the same scenarios of one "
+                          "plant, print the KPI table, and write kpis.csv, "
+                          "trajectories.csv.gz and comparison.png to --out.")
+    cmp_.add_argument("--plant", default="datacenter",
+                      help="plant name (see 'toolkit list'); default: datacenter")
+    where = cmp_.add_mutually_exclusive_group()
+    where.add_argument("--city", default=None,
+                       help="bundled weather: SF, Golden, Chicago or Sterling, comma-separated "
+                       "for several (default: SF for the data center, constant outdoor "
+                       "conditions for the single zone)")
+    where.add_argument("--weather", default=None, help="path to any EnergyPlus .epw file")
+    cmp_.add_argument("--days", type=float, default=7.0, help="scored days (default 7)")
+    cmp_.add_argument("--start-day", type=int, default=0,
+                      help="day of the year to start, 0 = 1 January (default 0)")
+    cmp_.add_argument("--seeds", default="0",
+                      help="comma-separated scenario seeds (default 0)")
+    cmp_.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS),
+                      help="comma-separated controller names (default: "
+                      f"{','.join(DEFAULT_CONTROLLERS)})")
+    cmp_.add_argument("--jobs", type=int, default=1,
+                      help="worker processes; 1 runs in this process (default 1)")
+    cmp_.add_argument("--out", default="results",
+                      help="output directory for CSV and plots (default: results/)")
+    cmp_.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+    sub.add_parser("list", help="list plants, controllers and bundled weather")
+    return parser
+
+
+def _scenarios(args):
+    from toolkit import Scenario
+    try:
+        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    except ValueError:
+        raise SystemExit(f"toolkit: --seeds must be comma-separated integers, got {args.seeds!r}")
+    cities = [None]
+    if args.city:
+        cities = [c.strip() for c in args.city.split(",") if c.strip()]
+    elif args.weather is None and args.plant == "datacenter":
+        cities = ["SF"]
+    return [Scenario(city=c, weather=args.weather, days=args.days, start_day=args.start_day,
+                     seed=s) for c in cities for s in seeds]
+
+
+def _compare(args) -> int:
+    import toolkit
+
+    scenarios = _scenarios(args)
+    names = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    executor = ProcessPoolExecutor(args.jobs) if args.jobs > 1 else None
+    try:
+        results = toolkit.compare(args.plant, names, scenarios, executor=executor,
+                                  progress=not args.no_progress, raise_on_error=False)
+    finally:
+        if executor is not None:
+            executor.shutdown()
+    with pd.option_context("display.width", 160, "display.max_columns", 20,
+                           "display.float_format", "{:.4g}".format):
+        print(results.summary().to_string())
+    out = results.save(args.out)
+    print(f"\nwrote {out}/kpis.csv, {out}/trajectories.csv.gz and {out}/comparison.png")
+    for key, message in results.errors.items():
+        print(f"FAILED {key}: {message}", file=sys.stderr)
+    return 1 if results.errors else 0
+
+
+def _list() -> int:
+    import controllers
+    import plants
+    from plants.weather import CITIES
+
+    print("plants:      " + ", ".join(plants.names()))
+    print("controllers: " + ", ".join(controllers.names()))
+    print("cities:      " + ", ".join(CITIES))
+    return 0
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``toolkit`` command; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "compare":
+            return _compare(args)
+        return _list()
+    except (ValueError, TypeError, FileNotFoundError) as exc:
+        print(f"toolkit: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

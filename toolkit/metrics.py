@@ -1,0 +1,151 @@
+"""Key performance indicators: pure functions of a rollout's trajectory.
+
+A trajectory is the DataFrame :func:`toolkit.rollout` returns: one row per control step, with
+the observation columns holding the interval averages *over* that step (the result of the
+row's action). Every function takes the trajectory and the plant's
+:class:`~plants.spec.PlantSpec` and returns one number.
+
+Definitions (FACTS.md §1 and §5):
+
+- ``daily_avg_power_kw``: mean over days of the day's mean total power (all power
+  observations), kW.
+- ``tvr``: daily temperature violation rate, the share of a day's steps in which any comfort
+  temperature is outside its band, averaged over days.
+- ``energy_kwh``, ``hvac_energy_kwh``: total and HVAC-only electric energy, kWh.
+- ``comfort_violation_kh``: distance outside the comfort band integrated over time and summed
+  over zones, in (temperature unit)·h — K·h on the data center, °F·h on the single zone.
+- ``pue``: Σ total power / Σ reference power (IT power for the data center).
+- ``clipped_steps``: steps where the safety layer changed the requested action.
+- ``decision_ms_mean``, ``decision_ms_p95``: controller ``act`` time, milliseconds.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from plants.spec import PlantSpec
+
+__all__ = ["total_power_w", "daily_avg_power_kw", "tvr", "energy_kwh", "hvac_energy_kwh",
+           "comfort_violation_kh", "pue", "clipped_steps", "decision_ms_mean",
+           "decision_ms_p95", "mean_reward", "kpis", "KPI_FUNCTIONS"]
+
+
+def _day_index(traj: pd.DataFrame, spec: PlantSpec) -> np.ndarray:
+    steps_per_day = int(round(86400.0 / spec.control_interval))
+    return traj["step"].to_numpy() // steps_per_day
+
+
+def _hours_per_step(spec: PlantSpec) -> float:
+    return spec.control_interval / 3600.0
+
+
+def total_power_w(traj: pd.DataFrame, spec: PlantSpec) -> np.ndarray:
+    """Total electric power of each step (sum of the spec's power observations), W."""
+    if not spec.power_observations:
+        raise ValueError(f"plant {spec.name!r} has no power observations")
+    return traj[list(spec.power_observations)].to_numpy(dtype=float).sum(axis=1)
+
+
+def daily_avg_power_kw(traj: pd.DataFrame, spec: PlantSpec) -> float:
+    """Mean over days of each day's mean total power, kW."""
+    power = pd.Series(total_power_w(traj, spec))
+    return float(power.groupby(_day_index(traj, spec)).mean().mean() / 1000.0)
+
+
+def _outside(traj: pd.DataFrame, spec: PlantSpec) -> np.ndarray:
+    """Distance outside the comfort band per step and zone, shape (steps, zones)."""
+    if not spec.comfort_band:
+        raise ValueError(f"plant {spec.name!r} has no comfort band")
+    cols = []
+    for name, (lo, hi) in spec.comfort_band.items():
+        t = traj[name].to_numpy(dtype=float)
+        cols.append(np.maximum(lo - t, 0.0) + np.maximum(t - hi, 0.0))
+    return np.column_stack(cols)
+
+
+def tvr(traj: pd.DataFrame, spec: PlantSpec) -> float:
+    """Daily temperature violation rate: share of steps with any zone outside, mean over days."""
+    violated = pd.Series((_outside(traj, spec) > 0).any(axis=1).astype(float))
+    return float(violated.groupby(_day_index(traj, spec)).mean().mean())
+
+
+def energy_kwh(traj: pd.DataFrame, spec: PlantSpec) -> float:
+    """Total electric energy, kWh."""
+    return float(total_power_w(traj, spec).sum() * _hours_per_step(spec) / 1000.0)
+
+
+def hvac_energy_kwh(traj: pd.DataFrame, spec: PlantSpec) -> float:
+    """HVAC electric energy (power observations other than the reference power), kWh."""
+    cols = list(spec.hvac_power_observations)
+    return float(traj[cols].to_numpy(dtype=float).sum() * _hours_per_step(spec) / 1000.0)
+
+
+def comfort_violation_kh(traj: pd.DataFrame, spec: PlantSpec) -> float:
+    """Degree-hours outside the comfort band, summed over zones, (temperature unit)·h."""
+    return float(_outside(traj, spec).sum() * _hours_per_step(spec))
+
+
+def pue(traj: pd.DataFrame, spec: PlantSpec) -> float:
+    """Power usage effectiveness: total energy over reference (IT) energy, -."""
+    if spec.reference_power is None:
+        return float("nan")
+    return float(total_power_w(traj, spec).sum() / traj[spec.reference_power].sum())
+
+
+def clipped_steps(traj: pd.DataFrame, spec: PlantSpec | None = None) -> int:
+    """Number of steps in which the safety layer changed the requested action."""
+    return int(traj["intervened"].sum())
+
+
+def decision_ms_mean(traj: pd.DataFrame, spec: PlantSpec | None = None) -> float:
+    """Mean wall time of the controller's ``act`` call, ms."""
+    return float(traj["decision_ms"].mean())
+
+
+def decision_ms_p95(traj: pd.DataFrame, spec: PlantSpec | None = None) -> float:
+    """95th percentile of the controller's ``act`` wall time, ms."""
+    return float(np.percentile(traj["decision_ms"].to_numpy(), 95))
+
+
+def mean_reward(traj: pd.DataFrame, spec: PlantSpec | None = None) -> float:
+    """Mean per-step reward of the plant."""
+    return float(traj["reward"].mean())
+
+
+KPI_FUNCTIONS = {
+    "daily_avg_power_kw": daily_avg_power_kw,
+    "tvr": tvr,
+    "energy_kwh": energy_kwh,
+    "hvac_energy_kwh": hvac_energy_kwh,
+    "comfort_violation_kh": comfort_violation_kh,
+    "pue": pue,
+    "clipped_steps": clipped_steps,
+    "decision_ms_mean": decision_ms_mean,
+    "decision_ms_p95": decision_ms_p95,
+}
+
+
+def kpis(traj: pd.DataFrame, spec: PlantSpec, train_env_steps: int = 0) -> dict:
+    """All KPIs the plant supports, in ``spec.kpi_columns`` order, plus ``mean_reward``.
+
+    Parameters
+    ----------
+    traj : pandas.DataFrame
+        A rollout trajectory.
+    spec : PlantSpec
+        The plant it came from.
+    train_env_steps : int
+        Environment steps the controller learned from (reported as ``train_env_steps``).
+    """
+    if len(traj) == 0:
+        raise ValueError("cannot compute KPIs of an empty trajectory")
+    out = {}
+    for column in spec.kpi_columns:
+        if column == "train_env_steps":
+            out[column] = int(train_env_steps)
+        elif column in KPI_FUNCTIONS:
+            out[column] = KPI_FUNCTIONS[column](traj, spec)
+        else:
+            raise ValueError(f"plant {spec.name!r} asks for unknown KPI column {column!r}")
+    out["mean_reward"] = mean_reward(traj, spec)
+    return out

@@ -1,0 +1,151 @@
+"""Results of a comparison: the KPI table, every trajectory, a plot, and saving/loading."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+import plants
+
+__all__ = ["Results"]
+
+ID_COLUMNS = ["plant", "scenario", "controller"]
+
+
+class Results:
+    """KPIs and trajectories of every controller × scenario.
+
+    Attributes
+    ----------
+    table : pandas.DataFrame
+        One row per (plant, scenario, controller) with the KPI columns of
+        :mod:`toolkit.metrics`, plus ``steps`` and ``wall_s``.
+    trajectories : pandas.DataFrame
+        Every step of every rollout (long format; the identifying columns come first).
+    errors : dict
+        ``{(plant, scenario, controller): message}`` of rollouts that failed.
+    """
+
+    def __init__(self, table: pd.DataFrame, trajectories: pd.DataFrame,
+                 errors: dict | None = None):
+        self.table = table
+        self.trajectories = trajectories
+        self.errors = dict(errors or {})
+
+    def __repr__(self) -> str:
+        return (f"Results({len(self.table)} rollouts, {len(self.trajectories)} steps"
+                + (f", {len(self.errors)} failed" if self.errors else "") + ")")
+
+    def summary(self, columns=("daily_avg_power_kw", "tvr", "energy_kwh", "hvac_energy_kwh",
+                               "comfort_violation_kh", "pue", "clipped_steps",
+                               "decision_ms_mean")) -> pd.DataFrame:
+        """The KPI table indexed by plant, scenario and controller, with the main columns."""
+        cols = [c for c in columns if c in self.table.columns]
+        return self.table.set_index(ID_COLUMNS)[cols]
+
+    # ---------------------------------------------------------------------------- plot
+    def plot(self, scenario: str | None = None, plant: str | None = None,
+             kpis=("daily_avg_power_kw", "tvr")):
+        """Zone temperatures with the comfort band, total power, and KPI bars.
+
+        Parameters
+        ----------
+        scenario, plant : str, optional
+            Which rollouts to draw in the time plots; default the first of each. The KPI bars
+            show that plant and scenario too.
+        kpis : sequence of str
+            KPI columns drawn as bars.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        import matplotlib.pyplot as plt   # falls back to a file backend without a display
+
+        if self.table.empty:
+            raise ValueError("no successful rollouts to plot")
+        plant = plant or self.table["plant"].iloc[0]
+        scenario = scenario or self.table.loc[self.table["plant"] == plant, "scenario"].iloc[0]
+        spec = plants.plant_class(plant).plant_spec
+        traj = self.trajectories[(self.trajectories["plant"] == plant)
+                                 & (self.trajectories["scenario"] == scenario)]
+        if traj.empty:
+            raise ValueError(f"no trajectory for plant {plant!r}, scenario {scenario!r}")
+        zones = list(spec.comfort_band)
+        kpis = [k for k in kpis if k in self.table.columns]
+        n_rows = len(zones) + 2
+        fig, axes = plt.subplots(n_rows, 1, figsize=(11, 2.4 * n_rows), squeeze=False)
+        axes = axes[:, 0]
+        controllers = list(dict.fromkeys(traj["controller"]))
+        colors = {c: f"C{i % 10}" for i, c in enumerate(controllers)}
+        unit = dict(zip(spec.observation_names, spec.observation_units))
+        for ax, zone in zip(axes, zones):
+            lo, hi = spec.comfort_band[zone]
+            for c in controllers:
+                part = traj[traj["controller"] == c]
+                ax.plot(part["time_s"] / 86400.0, part[zone], color=colors[c], lw=1, label=c)
+            ax.axhspan(lo, hi, color="green", alpha=0.1, label="comfort band")
+            ax.set_ylabel(f"{zone} [{unit[zone]}]")
+        axes[0].legend(loc="upper right", fontsize=8, ncol=min(4, len(controllers) + 1))
+        axes[0].set_title(f"{spec.description} — {scenario}")
+        ax = axes[len(zones)]
+        for c in controllers:
+            part = traj[traj["controller"] == c]
+            total = part[list(spec.power_observations)].sum(axis=1) / 1000.0
+            ax.plot(part["time_s"] / 86400.0, total, color=colors[c], lw=1)
+        ax.set_ylabel("total power [kW]")
+        ax.set_xlabel("day of year")
+        ax = axes[-1]
+        rows = self.table[(self.table["plant"] == plant) & (self.table["scenario"] == scenario)]
+        rows = rows.set_index("controller").reindex(controllers)
+        x = np.arange(len(controllers))
+        width = 0.8 / max(len(kpis), 1)
+        for j, k in enumerate(kpis):
+            values = rows[k].to_numpy(dtype=float)
+            scale = np.nanmax(np.abs(values)) or 1.0
+            bars = ax.bar(x + j * width, values / scale, width, label=f"{k} (/{scale:.3g})")
+            ax.bar_label(bars, labels=[f"{v:.3g}" for v in values], fontsize=7)
+        ax.set_xticks(x + width * (len(kpis) - 1) / 2, controllers, fontsize=8)
+        ax.set_ylabel("relative to max")
+        ax.set_ylim(0, 1.25)
+        ax.legend(fontsize=8, loc="upper right", ncol=len(kpis))
+        fig.tight_layout()
+        return fig
+
+    # ------------------------------------------------------------------------ save / load
+    def save(self, directory) -> Path:
+        """Write ``kpis.csv``, ``trajectories.csv.gz``, ``comparison.png`` and ``errors.json``.
+
+        Returns the directory.
+        """
+        import matplotlib.pyplot as plt
+
+        out = Path(directory)
+        out.mkdir(parents=True, exist_ok=True)
+        self.table.to_csv(out / "kpis.csv", index=False)
+        self.trajectories.to_csv(out / "trajectories.csv.gz", index=False)
+        (out / "errors.json").write_text(json.dumps(
+            [{"plant": p, "scenario": s, "controller": c, "error": e}
+             for (p, s, c), e in self.errors.items()], indent=2))
+        if not self.table.empty:
+            fig = self.plot()
+            fig.savefig(out / "comparison.png", dpi=110)
+            plt.close(fig)
+        return out
+
+    @classmethod
+    def load(cls, directory) -> "Results":
+        """Read results written by :meth:`save`."""
+        src = Path(directory)
+        if not (src / "kpis.csv").exists():
+            raise FileNotFoundError(f"{src} holds no saved results (kpis.csv missing)")
+        table = pd.read_csv(src / "kpis.csv")
+        traj_path = src / "trajectories.csv.gz"
+        trajectories = pd.read_csv(traj_path) if traj_path.exists() else pd.DataFrame()
+        errors = {}
+        if (src / "errors.json").exists():
+            for e in json.loads((src / "errors.json").read_text()):
+                errors[(e["plant"], e["scenario"], e["controller"])] = e["error"]
+        return cls(table, trajectories, errors)

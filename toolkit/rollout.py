@@ -1,0 +1,189 @@
+"""The one loop that runs a controller on a plant.
+
+:func:`rollout` resets both, then every step: ``act`` (timed) → safety layer → ``env.step`` →
+``observe``. It records every step in a DataFrame; KPIs are computed from that afterwards, so
+every controller is scored by the same code.
+"""
+from __future__ import annotations
+
+import inspect
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+import pandas as pd
+
+import plants
+from controllers.base import BaseController
+from plants.spec import PlantSpec, Transition
+
+from .safety import SafetyLayer
+from .scenario import Scenario
+
+__all__ = ["rollout", "RolloutResult", "RolloutError", "build_plant"]
+
+
+class RolloutError(RuntimeError):
+    """A rollout stopped: the message names the controller, the scenario and the step."""
+
+
+@dataclass
+class RolloutResult:
+    """What one rollout produced.
+
+    Attributes
+    ----------
+    trajectory : pandas.DataFrame
+        One row per step (see :func:`rollout`).
+    spec : PlantSpec
+        The plant's spec.
+    controller : str
+        Controller label.
+    scenario : str
+        Scenario label.
+    train_env_steps : int
+        Steps the controller learned from, as it reported them.
+    wall_s : float
+        Wall time of the whole rollout, s.
+    """
+
+    trajectory: pd.DataFrame
+    spec: PlantSpec
+    controller: str
+    scenario: str
+    train_env_steps: int = 0
+    wall_s: float = 0.0
+    meta: dict = field(default_factory=dict)
+
+
+def build_plant(plant, scenario: Scenario):
+    """Build a fresh plant for ``scenario``.
+
+    Parameters
+    ----------
+    plant : str or callable
+        A registry name (:func:`plants.names`), or a factory. A factory that takes keyword
+        arguments is called with the scenario's plant options (``city``/``weather``, ``days``,
+        ``start_day`` and ``plant_options``); a zero-argument factory is called as it is.
+    """
+    if isinstance(plant, str):
+        return plants.make(plant, **scenario.plant_kwargs())
+    if callable(plant):
+        try:
+            takes_args = bool(inspect.signature(plant).parameters)
+        except (TypeError, ValueError):
+            takes_args = True
+        return plant(**scenario.plant_kwargs()) if takes_args else plant()
+    raise TypeError(f"plant must be a registry name or a factory, got {plant!r}")
+
+
+def rollout(plant, controller, scenario: Scenario | None = None, *,
+            progress: Callable[[int], Any] | None = None, label: str | None = None
+            ) -> RolloutResult:
+    """Run ``controller`` on a fresh ``plant`` for one scenario.
+
+    Parameters
+    ----------
+    plant : str or callable
+        Plant name or factory (see :func:`build_plant`).
+    controller : Controller
+        Any object following :class:`controllers.Controller`.
+    scenario : Scenario, optional
+        Default ``Scenario()`` (the plant's default weather, 7 days, seed 0).
+    progress : callable, optional
+        Called with a number of finished steps now and then (for progress bars).
+    label : str, optional
+        Controller label in the result; default ``controller.name``.
+
+    Returns
+    -------
+    RolloutResult
+        ``trajectory`` columns: ``step``, ``time_s``, one column per observation (interval
+        averages over the step), per applied action, per requested action (``<name>_req``),
+        per disturbance (``d_<name>``), ``reward``, ``intervened`` and ``decision_ms``.
+
+    Raises
+    ------
+    RolloutError
+        When the controller raises or returns an unusable action, or the plant fails; the
+        message names the controller, scenario and step.
+    """
+    scenario = scenario or Scenario()
+    name = label or getattr(controller, "name", type(controller).__name__)
+    where = f"controller {name!r} on scenario {scenario.name!r}"
+    start_wall = time.perf_counter()
+    env = build_plant(plant, scenario)
+    spec: PlantSpec = env.plant_spec
+    try:
+        model = env.model() if getattr(controller, "needs_model", True) else None
+    except NotImplementedError:
+        model = None
+    obs, info = env.reset(seed=scenario.seed)
+    controller.reset(spec, model, scenario.seed)
+    safety = SafetyLayer(spec)
+    forecast_steps = int(getattr(controller, "forecast_steps", 0) or 0)
+    n = env.n_steps
+    nd = info["disturbance"].shape[0]
+    obs_log = np.empty((n, spec.n_obs))
+    act_log = np.empty((n, spec.n_act))
+    req_log = np.empty((n, spec.n_act))
+    dist_log = np.empty((n, nd))
+    reward_log = np.empty(n)
+    intervened_log = np.zeros(n, dtype=bool)
+    decision_ms = np.empty(n)
+    previous = np.array(spec.nominal_action, dtype=float)
+    # Controllers that keep the base class's no-op observe() skip building Transitions.
+    observes = getattr(type(controller), "observe", None) is not BaseController.observe
+    k = 0
+    for k in range(n):
+        if forecast_steps:
+            info["forecast"] = env.forecast(forecast_steps)
+        t0 = time.perf_counter_ns()
+        try:
+            requested = controller.act(obs, info)
+        except Exception as exc:
+            raise RolloutError(f"{where}: act() raised at step {k}: "
+                               f"{type(exc).__name__}: {exc}") from exc
+        decision_ms[k] = (time.perf_counter_ns() - t0) * 1e-6
+        try:
+            safe = safety.apply(requested, previous)
+        except (TypeError, ValueError) as exc:
+            raise RolloutError(f"{where}: unusable action at step {k}: {exc}") from exc
+        try:
+            next_obs, reward, terminated, truncated, next_info = env.step(safe.action)
+        except Exception as exc:
+            raise RolloutError(f"{where}: plant {spec.name!r} failed at step {k}: "
+                               f"{type(exc).__name__}: {exc}") from exc
+        if observes:
+            controller.observe(Transition(obs, safe.action, reward, next_obs, terminated,
+                                          truncated, next_info))
+        obs_log[k] = next_obs
+        act_log[k] = safe.action
+        req_log[k] = np.where(safe.non_finite, np.nan, requested)
+        dist_log[k] = info["disturbance"]
+        reward_log[k] = reward
+        intervened_log[k] = safe.intervened
+        previous, obs, info = safe.action, next_obs, next_info
+        if progress is not None and (k + 1) % 96 == 0:
+            progress(96)
+        if terminated or truncated:
+            break
+    used = k + 1
+    if progress is not None and used % 96:
+        progress(used % 96)
+    env.close()
+    dt = spec.control_interval
+    steps = np.arange(used)
+    columns = {"step": steps, "time_s": env.start_day * 86400.0 + steps * dt}
+    columns.update({nm: obs_log[:used, i] for i, nm in enumerate(spec.observation_names)})
+    columns.update({nm: act_log[:used, i] for i, nm in enumerate(spec.action_names)})
+    columns.update({f"{nm}_req": req_log[:used, i] for i, nm in enumerate(spec.action_names)})
+    dnames = getattr(env, "disturbance_names", None) or [f"{i}" for i in range(nd)]
+    columns.update({f"d_{nm}": dist_log[:used, i] for i, nm in enumerate(dnames)})
+    columns.update(reward=reward_log[:used], intervened=intervened_log[:used],
+                   decision_ms=decision_ms[:used])
+    traj = pd.DataFrame(columns)
+    return RolloutResult(trajectory=traj, spec=spec, controller=name, scenario=scenario.name,
+                         train_env_steps=int(getattr(controller, "train_env_steps", 0) or 0),
+                         wall_s=time.perf_counter() - start_wall)

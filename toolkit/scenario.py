@@ -1,0 +1,75 @@
+"""What a rollout is run on: weather, period and the seed of every random draw."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+__all__ = ["Scenario"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One experimental condition; every controller in a comparison faces the same one.
+
+    Parameters
+    ----------
+    city : str, optional
+        Bundled weather (``"SF"``, ``"Golden"``, ``"Chicago"``, ``"Sterling"``).
+    weather : str, optional
+        Path to any EPW file, instead of ``city``.
+    start_day : int
+        Day of the year the scored period starts (0 = 1 January).
+    days : float
+        Length of the scored period, days.
+    seed : int
+        Seed of the plant's random draws (IT-load noise, ...) and of the controller.
+    label : str, optional
+        Name in result tables; default built from the fields.
+    plant_options : Mapping[str, Any]
+        Extra keyword options for the plant (e.g. ``{"load_noise": 0.0}``).
+    """
+
+    city: str | None = None
+    weather: str | None = None
+    start_day: int = 0
+    days: float = 7.0
+    seed: int = 0
+    label: str | None = None
+    plant_options: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.city is not None and self.weather is not None:
+            raise ValueError("a Scenario takes city or weather, not both")
+        if not (isinstance(self.days, (int, float)) and self.days > 0):
+            raise ValueError(f"Scenario.days must be positive, got {self.days!r}")
+        if int(self.start_day) != self.start_day or self.start_day < 0:
+            raise ValueError(f"Scenario.start_day must be a non-negative integer, "
+                             f"got {self.start_day!r}")
+        if int(self.seed) != self.seed:
+            raise ValueError(f"Scenario.seed must be an integer, got {self.seed!r}")
+        for key in ("city", "weather", "days", "start_day"):
+            if key in self.plant_options:
+                raise ValueError(f"set {key!r} on the Scenario itself, not in plant_options")
+        object.__setattr__(self, "plant_options", dict(self.plant_options))
+
+    @property
+    def name(self) -> str:
+        """Label used in result tables."""
+        if self.label:
+            return self.label
+        if self.weather is not None:
+            from pathlib import Path
+            where = Path(self.weather).stem
+        else:
+            where = self.city or "default"
+        days = f"{self.days:g}"
+        return f"{where} d{self.start_day}+{days} s{self.seed}"
+
+    def plant_kwargs(self) -> dict:
+        """Keyword options that build the plant for this scenario."""
+        kwargs = dict(self.plant_options, days=self.days, start_day=int(self.start_day))
+        if self.city is not None:
+            kwargs["city"] = self.city
+        if self.weather is not None:
+            kwargs["weather"] = self.weather
+        return kwargs

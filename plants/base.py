@@ -88,12 +88,27 @@ class PlantEnv(gym.Env):
 
     # ----------------------------------------------------------------------- gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode.
+
+        Parameters
+        ----------
+        seed : int, optional
+            Seeds every random draw of the episode (gymnasium convention).
+        options : dict, optional
+            ``"disturbance"``: a ``(nd,)`` vector held for the whole episode, or a full
+            ``(n_steps + lookahead_steps, nd)`` table, replacing the drawn disturbances (step
+            tests, identification experiments); ``"state"``: the initial state ``(nx,)``.
+        """
         super().reset(seed=seed)
-        if options:
-            reject_unknown_options("reset()", options, ())
+        options = dict(options or {})
+        reject_unknown_options("reset()", options, ("disturbance", "state"))
         self._k = 0
         self._d = self._draw_disturbances(self.np_random)
+        if "disturbance" in options:
+            self._d = self._override(options["disturbance"], self._d, "disturbance")
         self._x = self._initial_state(self.np_random)
+        if "state" in options:
+            self._x = self._override(options["state"], self._x[None, :], "state")[0]
         self._last_action = np.array(self.plant_spec.nominal_action, dtype=float)
         obs = self._checked(self._observe_initial(), "reset")
         return obs, self._info({})
@@ -118,6 +133,23 @@ class PlantEnv(gym.Env):
         return obs, float(reward), False, truncated, self._info(extra)
 
     # ------------------------------------------------------------------------ helpers
+    def _override(self, value, current: np.ndarray, what: str) -> np.ndarray:
+        arr = np.asarray(value, dtype=float)
+        if arr.ndim == 1 and arr.shape[0] == current.shape[1]:
+            arr = np.broadcast_to(arr, current.shape).copy()
+        if arr.shape != current.shape:
+            raise ValueError(f"{self.plant_spec.name}: reset option {what!r} must have shape "
+                             f"({current.shape[1]},) or {current.shape}, got {arr.shape}")
+        if not np.isfinite(arr).all():
+            raise ValueError(f"{self.plant_spec.name}: reset option {what!r} has non-finite "
+                             "values")
+        return arr
+
+    @property
+    def state(self) -> np.ndarray:
+        """The plant's true state (a copy); controllers must not read it."""
+        return np.array(self._x, dtype=float)
+
     def check_action(self, action) -> np.ndarray:
         """Return ``action`` as a float array, or raise naming what is wrong with it."""
         spec = self.plant_spec

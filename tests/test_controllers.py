@@ -1,0 +1,104 @@
+"""The controller protocol, checked for every registered controller on every plant."""
+import numpy as np
+import pytest
+
+import controllers
+import plants
+import toolkit
+from controllers.base import Controller
+from plants.spec import Transition
+
+
+@pytest.fixture(params=controllers.names())
+def controller_name(request):
+    return request.param
+
+
+@pytest.fixture(params=plants.names())
+def env(request):
+    return plants.make(request.param, days=0.25)
+
+
+def test_controller_follows_the_protocol(controller_name, env):
+    ctrl = controllers.make(controller_name)
+    assert isinstance(ctrl, Controller)
+    assert isinstance(ctrl.name, str) and ctrl.name
+    spec = env.plant_spec
+    model = env.model() if getattr(ctrl, "needs_model", False) else None
+    obs, info = env.reset(seed=0)
+    ctrl.reset(spec, model, 0)
+    for _ in range(5):
+        action = np.asarray(ctrl.act(obs, info), dtype=float)
+        assert action.shape == (spec.n_act,)
+        assert np.all(np.isfinite(action))
+        next_obs, reward, term, trunc, next_info = env.step(action)
+        ctrl.observe(Transition(obs, action, reward, next_obs, term, trunc, next_info))
+        obs, info = next_obs, next_info
+    assert ctrl.train_env_steps >= 0
+
+
+def test_controller_is_deterministic_for_a_seed(controller_name, env):
+    def actions():
+        ctrl = controllers.make(controller_name)
+        obs, info = env.reset(seed=2)
+        ctrl.reset(env.plant_spec, env.model(), 2)
+        out = []
+        for _ in range(5):
+            a = ctrl.act(obs, info)
+            obs, _, _, _, info = env.step(a)
+            out.append(a)
+        return np.array(out)
+
+    np.testing.assert_array_equal(actions(), actions())
+
+
+def test_unknown_controller_option_is_rejected(controller_name):
+    with pytest.raises(TypeError, match="unknown option"):
+        controllers.make(controller_name, definitely_not_an_option=1)
+
+
+def test_unknown_controller_name_lists_valid_ones():
+    with pytest.raises(ValueError, match="rule-based"):
+        controllers.make("fuzzy-logic")
+
+
+def test_constant_controller_checks_its_action():
+    env = plants.make("datacenter", days=0.25)
+    ctrl = controllers.make("constant", action=[1.0, 2.0])
+    with pytest.raises(ValueError, match="4 entries"):
+        ctrl.reset(env.plant_spec, None, 0)
+
+
+def test_pid_tracks_the_comfort_target_on_the_data_center():
+    results = toolkit.compare("datacenter", ["pid"], toolkit.Scenario(
+        city="SF", days=2, plant_options={"load_noise": 0.0}), progress=False)
+    traj = results.trajectories
+    second_day = traj[traj["step"] >= 96]
+    for zone in ("T_west", "T_east"):
+        assert abs(second_day[zone].mean() - 23.5) < 0.3
+    assert results.table.loc[0, "tvr"] < 0.05
+    assert results.table.loc[0, "clipped_steps"] == 0    # PID respects the limits itself
+
+
+def test_pid_recovers_from_the_single_zone_load_step():
+    scenario = toolkit.Scenario(days=0.5, plant_options={
+        "load_step": (1.0, 0.2), "load_profile": 0.0, "load_noise": 0.0})
+    traj = toolkit.compare("single-zone", ["pid"], scenario, progress=False).trajectories
+    after = traj[traj["time_s"] >= 3 * 3600]        # two hours after the step
+    assert np.abs(after["T3"] - 71.0).max() < 0.5
+
+
+def test_pid_integral_does_not_wind_up_against_a_bound():
+    env = plants.make("datacenter", days=1)
+    spec = env.plant_spec
+    ctrl = controllers.make("pid", target=10.0)     # unreachable: set point pinned low
+    obs, info = env.reset(seed=0)
+    ctrl.reset(spec, None, 0)
+    for _ in range(40):
+        a = ctrl.act(obs, info)
+        obs, _, _, _, info = env.step(a)
+    assert np.allclose(a[:2], spec.low[:2])
+    # Integral frozen at saturation: one step with a reachable target un-pins the output.
+    ctrl._target[:] = 30.0
+    a = ctrl.act(obs, info)
+    assert np.all(a[:2] > spec.low[:2])

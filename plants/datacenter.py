@@ -131,7 +131,11 @@ class DataCenterParams:
     fan_design_flow : float
         Supply-fan design mass flow, kg/s (nominal: 10, the action's upper bound).
     min_outdoor_air_fraction : float
-        Economizer minimum outdoor-air fraction of the supply flow (nominal 0.1).
+        Economizer minimum outdoor-air fraction of the supply flow (nominal 0: a data center
+        has no occupants to ventilate, so the damper closes fully when outdoor air is not
+        wanted). Keep it small: with cold outdoor air, a large minimum makes the supply colder
+        than its set point, and because IT power falls with inlet temperature (8 % of design
+        per K) that regime is thermally unstable in this model, as in EnergyPlus.
     dec_effectiveness, iec_effectiveness : float
         Direct (0.7) and indirect (0.72 dry-bulb) evaporative cooler effectiveness.
     evaporative_power_ratio : float
@@ -157,7 +161,7 @@ class DataCenterParams:
     fan_pressure_rise: float = 300.0
     fan_efficiency: float = 0.7
     fan_design_flow: float = 10.0
-    min_outdoor_air_fraction: float = 0.1
+    min_outdoor_air_fraction: float = 0.0
     dec_effectiveness: float = 0.7
     iec_effectiveness: float = 0.72
     evaporative_power_ratio: float = 0.02
@@ -176,8 +180,8 @@ class DataCenterParams:
         return self.air_density * self.air_cp * zone.volume
 
     # Parameters perturbed by ``model(mismatch=...)``: the uncertain, calibrated ones.
-    UNCERTAIN_SHARED = ("recirculation_fraction", "fan_efficiency", "min_outdoor_air_fraction",
-                        "evaporative_power_ratio", "cop_temperature_slope")
+    UNCERTAIN_SHARED = ("recirculation_fraction", "fan_efficiency", "evaporative_power_ratio",
+                        "cop_temperature_slope")
     UNCERTAIN_ZONE = ("envelope_ua", "mass_capacity", "mass_conductance", "cooling_cop",
                       "cooling_aux_fraction")
 
@@ -577,6 +581,10 @@ class DataCenterPlant(PlantEnv):
             p_ite += rates[1] + rates[2]
             p_hvac += hvac_power(p, zone, setpoint, flow, avg[0], t_out, t_dew)
         flows_total = dict(zip(("supply_air", "ite", "lights", "envelope"), totals))
+        if not all(-60.0 < t < 120.0 for t in new_x):
+            raise FloatingPointError(
+                f"datacenter: zone temperatures {new_x} (°C) left the physical range at step "
+                f"{self._k} with action {action} and disturbance {d.tolist()}")
         self._x = np.array(new_x)
         obs = np.array([t_out, avg_air[0], avg_air[1], p_ite, p_hvac])
         reward = self._reward(avg_air, p_ite + p_hvac)
@@ -592,21 +600,27 @@ class DataCenterPlant(PlantEnv):
         zone = p.zones[i]
         reached = _supply_reaches_setpoint(p, setpoint, flow, state[0], t_out)
         end, avg = self._exact(i, setpoint, flow, t_out, loading, reached, state, dt)
-        if _supply_reaches_setpoint(p, setpoint, flow, end[0], t_out) != reached:
-            # The supply branch switches within the step: resolve it with one-minute sub-steps.
-            n_sub = int(round(dt / 60.0))
-            sum_air = sum_mass = 0.0
-            for _ in range(n_sub):
-                sub_reached = _supply_reaches_setpoint(p, setpoint, flow, state[0], t_out)
-                state, sub_avg = self._exact(i, setpoint, flow, t_out, loading, sub_reached,
-                                             state, dt / n_sub)
-                sum_air += sub_avg[0]
-                sum_mass += sub_avg[1]
-            end, avg = state, (sum_air / n_sub, sum_mass / n_sub)
-        # Rates are affine in the state, so rates at the average state are average rates.
-        t_supply = supply_air_temperature(p, setpoint, flow, avg[0], t_out)
-        rates = zone_heat_rates(p, zone, avg[0], avg[1], t_supply, flow, t_out, loading)
-        return end, avg, rates
+        if _supply_reaches_setpoint(p, setpoint, flow, end[0], t_out) == reached:
+            return end, avg, self._average_rates(zone, setpoint, flow, t_out, loading, reached,
+                                                 avg)
+        # The supply branch switches within the step: resolve it with one-minute sub-steps.
+        n_sub = int(round(dt / 60.0))
+        sums = [0.0] * 7
+        for _ in range(n_sub):
+            sub_reached = _supply_reaches_setpoint(p, setpoint, flow, state[0], t_out)
+            state, sub_avg = self._exact(i, setpoint, flow, t_out, loading, sub_reached, state,
+                                         dt / n_sub)
+            rates = self._average_rates(zone, setpoint, flow, t_out, loading, sub_reached,
+                                        sub_avg)
+            sums = [s + v for s, v in zip(sums, (*sub_avg, *rates))]
+        means = [s / n_sub for s in sums]
+        return state, tuple(means[:2]), tuple(means[2:])
+
+    def _average_rates(self, zone, setpoint, flow, t_out, loading, reached, avg):
+        """Interval-average heat rates: affine in the state within a branch, so exact."""
+        p = self.params
+        t_supply = setpoint if reached else minimum_outdoor_air_supply(p, flow, avg[0], t_out)
+        return zone_heat_rates(p, zone, avg[0], avg[1], t_supply, flow, t_out, loading)
 
     def _exact(self, i, setpoint, flow, t_out, loading, reached, state, dt):
         """One exact step of zone ``i`` in a fixed supply branch; caches the step operator."""

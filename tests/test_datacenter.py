@@ -43,9 +43,10 @@ def test_free_cooling_in_cold_weather_costs_only_fan_power():
     assert obs[4] == pytest.approx(fans, rel=1e-6)
 
 
-def test_supply_falls_below_set_point_when_minimum_outdoor_air_is_too_cold():
-    # At -25 °C even minimum outdoor air mixes colder than a 23 °C set point: the sub-stepped
-    # branch must run, stay finite and still close the energy balance.
+def test_supply_below_set_point_when_the_zone_is_colder_than_it():
+    # A zone at 22 °C cannot be supplied at 23.5 °C (no heating coil): the supply is return
+    # air plus fan heat until the IT heat warms the zone; the branch switches within a step,
+    # so the sub-stepped path must run, stay finite and still close the energy balance.
     env = plants.make("datacenter", days=1)
     env.reset(seed=0, options={"state": [22.0, 22.0, 22.0, 22.0],
                                "disturbance": [-25.0, -30.0, 0.5, 0.5]})
@@ -82,3 +83,12 @@ def test_missing_or_malformed_weather_and_too_long_scenarios_fail_clearly(tmp_pa
         plants.make("datacenter", start_day=360, days=10)
     with pytest.raises(ValueError, match="unknown city"):
         plants.make("datacenter", city="Atlantis")
+
+
+def test_a_cold_year_in_chicago_stays_physical_under_every_baseline():
+    import toolkit
+    res = toolkit.compare("datacenter", ["constant", "rule-based", "pid"],
+                          toolkit.Scenario(city="Chicago", days=30), progress=False)
+    traj = res.trajectories
+    assert traj[["T_west", "T_east"]].min().min() > 10.0
+    assert traj[["T_west", "T_east"]].max().max() < 45.0

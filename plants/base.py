@@ -153,13 +153,7 @@ class PlantEnv(gym.Env):
     def check_action(self, action) -> np.ndarray:
         """Return ``action`` as a float array, or raise naming what is wrong with it."""
         spec = self.plant_spec
-        try:
-            a = np.asarray(action, dtype=float)
-        except (TypeError, ValueError):
-            raise TypeError(f"{spec.name}: action must be numeric, got {action!r}") from None
-        if a.shape != (spec.n_act,):
-            raise ValueError(f"{spec.name}: action must have shape ({spec.n_act},) for "
-                             f"{list(spec.action_names)}, got shape {a.shape}")
+        a = spec.as_action(action)
         if not math.isfinite(a.sum()):      # NaN and inf propagate through the sum
             bad = [n for n, v in zip(spec.action_names, a) if not np.isfinite(v)]
             raise ValueError(f"{spec.name}: action has non-finite values for {bad}: {a}")

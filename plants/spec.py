@@ -148,6 +148,21 @@ class PlantSpec:
         """Power observations that are HVAC (all but ``reference_power``)."""
         return tuple(n for n in self.power_observations if n != self.reference_power)
 
+    def as_action(self, value) -> np.ndarray:
+        """``value`` as a float action array; ``TypeError``/``ValueError`` naming the problem.
+
+        Checks type and shape only: whether NaN is an error (the plant) or something to hold
+        (the safety layer) is the caller's decision.
+        """
+        try:
+            a = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError(f"{self.name}: action must be numeric, got {value!r}") from None
+        if a.shape != (self.n_act,):
+            raise ValueError(f"{self.name}: action must have shape ({self.n_act},) for "
+                             f"{list(self.action_names)}, got shape {a.shape}")
+        return a
+
     def obs_index(self, name: str) -> int:
         """Position of observation ``name``; a clear error if the plant has no such sensor."""
         try:

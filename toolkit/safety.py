@@ -61,18 +61,11 @@ class SafetyLayer:
 
         Raises
         ------
-        ValueError
-            If ``requested`` does not have the action's shape (a controller bug, not something
-            to quietly repair).
+        TypeError, ValueError
+            If ``requested`` is not numeric or does not have the action's shape (a controller
+            bug, not something to quietly repair).
         """
-        spec = self.spec
-        try:
-            req = np.asarray(requested, dtype=float)
-        except (TypeError, ValueError):
-            raise TypeError(f"action must be numeric, got {requested!r}") from None
-        if req.shape != (spec.n_act,):
-            raise ValueError(f"action must have shape ({spec.n_act},) for "
-                             f"{list(spec.action_names)}, got shape {req.shape}")
+        req = self.spec.as_action(requested)
         previous = np.asarray(previous, dtype=float)
         non_finite = ~np.isfinite(req)
         target = np.where(non_finite, previous, req)

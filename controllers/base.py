@@ -28,6 +28,9 @@ class Controller(Protocol):
         How many steps of disturbance forecast ``act`` wants in ``info["forecast"]`` (0: none).
     train_env_steps : int
         Environment steps this controller has learned from (0 for non-learners).
+    needs_model : bool
+        Optional. When False, :func:`toolkit.rollout` does not build the plant's casadi model
+        for ``reset`` (it passes ``None``); objects without the attribute get the model.
     """
 
     name: str

@@ -23,8 +23,8 @@ __all__ = ["PIDController", "PID_DEFAULTS"]
 
 #: Default gains per plant: ``kp`` (action unit per observation unit), ``ki`` (per step),
 #: ``kd`` (per observation unit change per step) and the fixed value of actions in no loop.
-#: Data center: the supply-to-zone gain is ~1 K/K and the zone air settles within one 15-min
-#: step, so a moderate PI (Kp 0.6, Ki 0.3 per step) tracks without ringing against the 1 K rate
+#: Data center: the supply-to-zone steady-state gain is ~1.6 K/K (IT power rises with the inlet
+#: temperature) and the zone air settles within one 15-min step, so a moderate PI (Kp 0.6, Ki 0.3 per step) tracks without ringing against the 1 K rate
 #: limit. Single zone: the zone gain is ~-1.3 degF/gpm with a 14-min time constant and 1-min
 #: steps, so Kp 1.5 gpm/degF and Ki 0.05 gpm/(degF·step) (integral time 30 min).
 PID_DEFAULTS = {

@@ -30,8 +30,9 @@ def reject_unknown_options(kind: str, options: dict, allowed) -> None:
 class PlantEnv(gym.Env):
     """Base class of the toolkit's plants.
 
-    Subclasses set ``plant_spec`` and implement :meth:`_draw_disturbances`,
-    :meth:`_initial_state`, :meth:`_advance` and :meth:`model`.
+    Subclasses set ``plant_spec``, ``state_names`` and ``disturbance_names`` and implement
+    :meth:`_draw_disturbances`, :meth:`_initial_state`, :meth:`_observe_initial`,
+    :meth:`_advance`, :meth:`stored_energy` and :meth:`model`.
 
     Parameters
     ----------
@@ -45,6 +46,8 @@ class PlantEnv(gym.Env):
 
     metadata = {"render_modes": []}
     plant_spec: PlantSpec
+    state_names: tuple = ()
+    disturbance_names: tuple = ()
 
     def __init__(self, *, days: float, start_day: int, lookahead_steps: int):
         super().__init__()

@@ -420,6 +420,10 @@ class SingleZonePlant(PlantEnv):
                     "degF / Btu/h / cfm / gpm)",
     )
 
+    disturbance_names = _DIST_NAMES
+    disturbance_units = _DIST_UNITS
+    state_names = _STATE_NAMES
+
     _OPTIONS = ("days", "start_day", "city", "weather", "load_profile", "load_noise",
                 "load_step")
 

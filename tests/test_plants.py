@@ -251,6 +251,7 @@ def test_unknown_plant_name_lists_valid_ones():
 def test_forecast_is_the_future_disturbance_table(name):
     env = make(name)
     env.reset(seed=5)
+    assert len(env.disturbance_names) == env.forecast(1).shape[1] == env.model().nd
     first = env.forecast(4)
     *_, info = env.step(np.array(env.plant_spec.nominal_action))
     np.testing.assert_array_equal(env.forecast(3), first[1:4])

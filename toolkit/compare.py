@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any, Iterable, Mapping
 
 import pandas as pd
-from tqdm.auto import tqdm
+from tqdm import tqdm   # the text bar: works in terminals and notebooks, no widgets
 
 import controllers as controller_registry
 import plants
@@ -127,7 +127,9 @@ def compare(plant="datacenter", controllers=("rule-based", "pid"),
         :func:`toolkit.rollout.build_plant`). Every rollout gets a fresh plant.
     controllers : sequence, mapping or str
         Registry names, ``(name, options)`` pairs, Controller objects, or a mapping
-        ``{label: controller}``; a comma-separated string of names also works.
+        ``{label: controller}``; a comma-separated string of names also works. A controller
+        *object* is copied for every rollout (so each scenario starts from the same state and
+        rollouts can run in other processes): the object you pass is never changed.
     scenarios : Scenario or iterable of Scenario, optional
         Default: one week in San Francisco, seed 0.
     executor : concurrent.futures.Executor, optional

@@ -112,6 +112,7 @@ class Results:
         ax.set_ylim(0, 1.25)
         ax.legend(fontsize=8, loc="upper right", ncol=len(kpis))
         fig.tight_layout()
+        plt.close(fig)      # returned, not left open: a notebook shows it once
         return fig
 
     # ------------------------------------------------------------------------ save / load

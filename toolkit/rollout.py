@@ -179,7 +179,7 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     columns.update({nm: obs_log[:used, i] for i, nm in enumerate(spec.observation_names)})
     columns.update({nm: act_log[:used, i] for i, nm in enumerate(spec.action_names)})
     columns.update({f"{nm}_req": req_log[:used, i] for i, nm in enumerate(spec.action_names)})
-    dnames = getattr(env, "disturbance_names", None) or [f"{i}" for i in range(nd)]
+    dnames = env.disturbance_names
     columns.update({f"d_{nm}": dist_log[:used, i] for i, nm in enumerate(dnames)})
     columns.update(reward=reward_log[:used], intervened=intervened_log[:used],
                    decision_ms=decision_ms[:used])

@@ -62,8 +62,9 @@ class Scenario:
             where = Path(self.weather).stem
         else:
             where = self.city or "default"
-        days = f"{self.days:g}"
-        return f"{where} d{self.start_day}+{days} s{self.seed}"
+        hours = self.days * 24.0
+        length = f"{self.days:g}" if hours >= 24 or hours != round(hours) else f"{hours:g}h"
+        return f"{where} d{self.start_day}+{length} s{self.seed}"
 
     def plant_kwargs(self) -> dict:
         """Keyword options that build the plant for this scenario."""

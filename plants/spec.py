@@ -148,6 +148,23 @@ class PlantSpec:
         """Power observations that are HVAC (all but ``reference_power``)."""
         return tuple(n for n in self.power_observations if n != self.reference_power)
 
+    def describe(self) -> str:
+        """A readable multi-line summary: sensors, actuators with limits, comfort band."""
+        lines = [f"{self.name}: {self.description}",
+                 f"control interval {self.control_interval:g} s", "observations:"]
+        lines += [f"  {n:<10} [{u}]" for n, u in zip(self.observation_names,
+                                                     self.observation_units)]
+        lines.append("actions:    low .. high, max change per step, nominal")
+        for i, n in enumerate(self.action_names):
+            lines.append(f"  {n:<10} {self.action_low[i]:g} .. {self.action_high[i]:g} "
+                         f"[{self.action_units[i]}], ±{self.action_max_change[i]:g}, "
+                         f"{self.nominal_action[i]:g}")
+        for n, (lo, hi) in self.comfort_band.items():
+            target = self.comfort_target.get(n)
+            lines.append(f"comfort {n}: {lo:g} .. {hi:g}"
+                         + (f", target {target:g}" if target is not None else ""))
+        return "\n".join(lines)
+
     def as_action(self, value) -> np.ndarray:
         """``value`` as a float action array; ``TypeError``/``ValueError`` naming the problem.
 

@@ -256,3 +256,10 @@ def test_forecast_is_the_future_disturbance_table(name):
     *_, info = env.step(np.array(env.plant_spec.nominal_action))
     np.testing.assert_array_equal(env.forecast(3), first[1:4])
     np.testing.assert_array_equal(info["disturbance"], first[1])
+
+
+def test_spec_description_names_every_sensor_and_actuator(name):
+    spec = make(name).plant_spec
+    text = spec.describe()
+    for n in spec.observation_names + spec.action_names:
+        assert n in text

@@ -160,7 +160,7 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
                                           truncated, next_info))
         obs_log[k] = next_obs
         act_log[k] = safe.action
-        req_log[k] = np.where(safe.non_finite, np.nan, requested)
+        req_log[k] = requested          # as asked, NaN included (shape already checked)
         dist_log[k] = info["disturbance"]
         reward_log[k] = reward
         intervened_log[k] = safe.intervened

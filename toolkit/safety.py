@@ -7,6 +7,7 @@ applied value. Every step where the applied action differs from the request is c
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +27,7 @@ class SafetyResult:
         The action the plant receives.
     intervened : bool
         True when ``action`` differs from the request.
-    rate_limited, bounded, non_finite : numpy.ndarray of bool
+    rate_limited, bounded, non_finite : tuple of bool
         Per action entry: held by the rate limit, by the bounds, or replaced because the
         request was NaN or infinite.
     """
@@ -49,7 +50,8 @@ class SafetyLayer:
 
     def __init__(self, spec: PlantSpec):
         self.spec = spec
-        self.low, self.high, self.max_change = spec.low, spec.high, spec.max_change
+        self._low, self._high = spec.action_low, spec.action_high
+        self._max_change = spec.action_max_change
         self.interventions = 0
 
     def reset(self) -> None:
@@ -65,16 +67,22 @@ class SafetyLayer:
             If ``requested`` is not numeric or does not have the action's shape (a controller
             bug, not something to quietly repair).
         """
-        req = self.spec.as_action(requested)
-        previous = np.asarray(previous, dtype=float)
-        non_finite = ~np.isfinite(req)
-        target = np.where(non_finite, previous, req)
-        # np.minimum/np.maximum: several times cheaper than np.clip on 4-vectors (hot path).
-        stepped = np.minimum(np.maximum(target, previous - self.max_change),
-                             previous + self.max_change)
-        action = np.minimum(np.maximum(stepped, self.low), self.high)
-        rate_limited = stepped != target
-        bounded = action != stepped
-        intervened = bool(non_finite.any() or rate_limited.any() or bounded.any())
+        req = self.spec.as_action(requested).tolist()
+        prev = np.asarray(previous, dtype=float).tolist()
+        # Plain floats: this runs every step for every controller, and numpy's per-call cost
+        # on 4-vectors would exceed the plant's own step.
+        action, rate_limited, bounded, non_finite = [], [], [], []
+        for r, p, lo, hi, dmax in zip(req, prev, self._low, self._high, self._max_change):
+            bad = not math.isfinite(r)
+            target = p if bad else r
+            stepped = p - dmax if target < p - dmax else (p + dmax if target > p + dmax
+                                                          else target)
+            applied = lo if stepped < lo else (hi if stepped > hi else stepped)
+            action.append(applied)
+            rate_limited.append(stepped != target)
+            bounded.append(applied != stepped)
+            non_finite.append(bad)
+        intervened = any(non_finite) or any(rate_limited) or any(bounded)
         self.interventions += intervened
-        return SafetyResult(action, intervened, rate_limited, bounded, non_finite)
+        return SafetyResult(np.array(action), intervened, tuple(rate_limited), tuple(bounded),
+                            tuple(non_finite))

@@ -48,6 +48,8 @@ def test_every_plant_has_response_expectations(name):
     assert name in RESPONSES, f"add the expected actuator responses of {name!r} to RESPONSES"
 
 
+# The checker recommends normalised spaces; the plants act in physical units by design.
+@pytest.mark.filterwarnings("ignore:.*(symmetric and normalized|infinity):UserWarning")
 def test_gymnasium_env_checker_passes(name):
     env = make(name)
     check_env(env, skip_render_check=True)

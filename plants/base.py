@@ -48,6 +48,8 @@ class PlantEnv(gym.Env):
     plant_spec: PlantSpec
     state_names: tuple = ()
     disturbance_names: tuple = ()
+    #: False for simulators without a symbolic model (EnergyPlus): ``model()`` raises.
+    has_model: bool = True
 
     def __init__(self, *, days: float, start_day: int, lookahead_steps: int):
         super().__init__()

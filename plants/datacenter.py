@@ -468,7 +468,8 @@ class DataCenterPlant(PlantEnv):
         Day of the year the episode starts (0 = 1 January).
     load_noise : float
         Relative standard deviation of the white noise on the CPU loading schedule (default
-        0.1), drawn independently per zone and step from the reset seed.
+        0.1), drawn per step from the reset seed; both zones share the schedule, as in the
+        EnergyPlus example.
     params : DataCenterParams, optional
         Physical parameters; defaults are documented on :class:`DataCenterParams`.
     """
@@ -528,10 +529,12 @@ class DataCenterPlant(PlantEnv):
 
     # ------------------------------------------------------------------ disturbances
     def _draw_disturbances(self, rng):
+        # One noisy CPU loading for both zones: the EnergyPlus example drives both ITE objects
+        # from one schedule, so the EnergyPlus plant can face exactly the same disturbance.
         n = len(self._schedule)
-        noise = rng.standard_normal((n, 2)) * self.load_noise
-        loading = np.clip(self._schedule[:, None] * (1.0 + noise), 0.0, 1.5)
-        return np.column_stack([self._t_out, self._t_dew, loading])
+        noise = rng.standard_normal(n) * self.load_noise
+        loading = np.clip(self._schedule * (1.0 + noise), 0.0, 1.5)
+        return np.column_stack([self._t_out, self._t_dew, loading, loading])
 
     def _initial_state(self, rng):
         # The equilibrium of the nominal action under the first step's disturbances.

@@ -33,6 +33,8 @@ RESPONSES = {
 }
 
 SHORT = {"days": 1}
+#: Plants with a symbolic model and an exposed state: the physics checks run on these.
+MODEL_PLANTS = [n for n in plants.names() if plants.plant_class(n).has_model]
 
 
 def make(name, **kw):
@@ -44,8 +46,21 @@ def name(request):
     return request.param
 
 
-def test_every_plant_has_response_expectations(name):
-    assert name in RESPONSES, f"add the expected actuator responses of {name!r} to RESPONSES"
+@pytest.fixture(params=MODEL_PLANTS)
+def model_name(request):
+    return request.param
+
+
+def test_plants_without_a_model_say_so(name):
+    if plants.plant_class(name).has_model:
+        assert make(name).model().nx > 0
+    else:
+        with pytest.raises(NotImplementedError, match="no symbolic model"):
+            make(name).model()
+
+
+def test_every_plant_has_response_expectations(model_name):
+    assert model_name in RESPONSES, f"add the expected actuator responses of {model_name!r} to RESPONSES"
 
 
 # The checker recommends normalised spaces; the plants act in physical units by design.
@@ -67,8 +82,8 @@ def test_spec_matches_spaces(name):
         assert lo < spec.comfort_target[obs] < hi
 
 
-def test_model_nominal_point_is_equilibrium_inside_bounds(name):
-    env = make(name)
+def test_model_nominal_point_is_equilibrium_inside_bounds(model_name):
+    env = make(model_name)
     model = env.model()
     spec = env.plant_spec
     dx = model.dynamics(model.x0, model.u0, model.d0)
@@ -79,8 +94,8 @@ def test_model_nominal_point_is_equilibrium_inside_bounds(name):
     assert y.shape == (spec.n_obs,) and np.all(np.isfinite(y))
 
 
-def test_plant_holds_steady_state_at_nominal_point(name):
-    env = make(name)
+def test_plant_holds_steady_state_at_nominal_point(model_name):
+    env = make(model_name)
     model = env.model()
     obs, _ = env.reset(seed=0, options={"state": model.x0, "disturbance": model.d0})
     for _ in range(10):
@@ -90,11 +105,11 @@ def test_plant_holds_steady_state_at_nominal_point(name):
     np.testing.assert_allclose(obs, y, rtol=1e-6, atol=1e-6)
 
 
-def test_actuator_responses_are_monotone(name):
-    env = make(name)
+def test_actuator_responses_are_monotone(model_name):
+    env = make(model_name)
     spec = env.plant_spec
     model = env.model()
-    table = RESPONSES[name]
+    table = RESPONSES[model_name]
     d = model.d0 if table["disturbance"] is None else np.array(table["disturbance"])
 
     def one_step(action):
@@ -116,8 +131,8 @@ def test_actuator_responses_are_monotone(name):
                 f"{sign:+d}")
 
 
-def test_zone_energy_balance_closes_over_a_day(name):
-    env = make(name)
+def test_zone_energy_balance_closes_over_a_day(model_name):
+    env = make(model_name)
     spec = env.plant_spec
     dt = spec.control_interval / env.model().time_unit
     env.reset(seed=1)
@@ -137,9 +152,9 @@ def test_zone_energy_balance_closes_over_a_day(name):
     assert abs(stored - inflow) <= 0.01 * gross, (stored, inflow, gross)
 
 
-def test_casadi_jacobian_matches_finite_differences(name, rng):
+def test_casadi_jacobian_matches_finite_differences(model_name, rng):
     import casadi as ca
-    model = make(name).model()
+    model = make(model_name).model()
     x = ca.SX.sym("x", model.nx)
     u = ca.SX.sym("u", model.nu)
     d = ca.SX.sym("d", model.nd)
@@ -162,8 +177,8 @@ def test_casadi_jacobian_matches_finite_differences(name, rng):
                                    atol=1e-6 * np.abs(analytic).max())
 
 
-def test_plant_step_matches_its_model_integrated_by_scipy(name):
-    env = make(name)
+def test_plant_step_matches_its_model_integrated_by_scipy(model_name):
+    env = make(model_name)
     model = env.model()
     spec = env.plant_spec
     u = model.u0 + 0.1 * (spec.high - spec.low) * np.where(np.arange(model.nu) % 2, -1, 1)
@@ -191,8 +206,8 @@ def test_same_seed_same_trajectory_different_seed_differs(name):
     assert not np.array_equal(a, c)
 
 
-def test_model_mismatch_perturbs_parameters_not_the_plant(name):
-    env = make(name)
+def test_model_mismatch_perturbs_parameters_not_the_plant(model_name):
+    env = make(model_name)
     nominal = env.model()
     perturbed = env.model(mismatch=0.2, seed=1)
     assert nominal.params != perturbed.params
@@ -227,12 +242,13 @@ def test_unknown_options_are_rejected(name):
     env = make(name)
     with pytest.raises(TypeError, match="unknown option"):
         env.reset(options={"colour": 1})
-    with pytest.raises(ValueError, match="state"):
-        env.reset(options={"state": [1.0]})
+    with pytest.raises(ValueError, match="disturbance"):
+        env.reset(options={"disturbance": [1.0]})
 
 
 def test_episode_is_truncated_after_its_days(name):
-    env = make(name, days=0.25)
+    days = 0.25 if plants.plant_class(name).has_model else 1     # EnergyPlus: whole days
+    env = make(name, days=days)
     env.reset(seed=0)
     steps = 0
     while True:
@@ -240,7 +256,7 @@ def test_episode_is_truncated_after_its_days(name):
         steps += 1
         if truncated:
             break
-    assert steps == env.n_steps == int(round(0.25 * 86400 / env.plant_spec.control_interval))
+    assert steps == env.n_steps == int(round(days * 86400 / env.plant_spec.control_interval))
     with pytest.raises(RuntimeError, match="reset"):
         env.step(np.array(env.plant_spec.nominal_action))
 
@@ -253,7 +269,7 @@ def test_unknown_plant_name_lists_valid_ones():
 def test_forecast_is_the_future_disturbance_table(name):
     env = make(name)
     env.reset(seed=5)
-    assert len(env.disturbance_names) == env.forecast(1).shape[1] == env.model().nd
+    assert len(env.disturbance_names) == env.forecast(1).shape[1]
     first = env.forecast(4)
     *_, info = env.step(np.array(env.plant_spec.nominal_action))
     np.testing.assert_array_equal(env.forecast(3), first[1:4])

@@ -107,6 +107,10 @@ def _controller_entries(ctrls) -> list[tuple[str, Any, dict]]:
     return entries
 
 
+def _plant_name(plant) -> str:
+    return plant if isinstance(plant, str) else getattr(plant, "__name__", "plant")
+
+
 def _steps_of(plant, scenario: Scenario) -> int | None:
     if isinstance(plant, str):
         interval = plants.plant_class(plant).plant_spec.control_interval
@@ -118,13 +122,15 @@ def compare(plant="datacenter", controllers=("rule-based", "pid"),
             scenarios: Iterable[Scenario] | Scenario | None = None,
             executor: Executor | None = None, progress: bool = True,
             raise_on_error: bool = True) -> Results:
-    """Run every controller on every scenario of one plant and score them alike.
+    """Run every controller on every scenario of one or more plants and score them alike.
 
     Parameters
     ----------
-    plant : str or callable
+    plant : str, callable or list of them
         Plant name (:func:`plants.names`) or a picklable factory (see
-        :func:`toolkit.rollout.build_plant`). Every rollout gets a fresh plant.
+        :func:`toolkit.rollout.build_plant`); a list runs everything on each plant, so one
+        table shows how far conclusions carry, e.g. ``["datacenter", "datacenter-eplus"]``.
+        Every rollout gets a fresh plant.
     controllers : sequence, mapping or str
         Registry names, ``(name, options)`` pairs, Controller objects, or a mapping
         ``{label: controller}``; a comma-separated string of names also works. A controller
@@ -145,8 +151,12 @@ def compare(plant="datacenter", controllers=("rule-based", "pid"),
     -------
     Results
     """
-    if isinstance(plant, str):
-        plants.plant_class(plant)                      # unknown plant names fail early
+    plant_list = list(plant) if isinstance(plant, (list, tuple)) else [plant]
+    if not plant_list:
+        raise ValueError("compare() needs at least one plant")
+    for p in plant_list:
+        if isinstance(p, str):
+            plants.plant_class(p)                      # unknown plant names fail early
     if scenarios is None:
         scenarios = [Scenario(city="SF")]
     elif isinstance(scenarios, Scenario):
@@ -157,12 +167,13 @@ def compare(plant="datacenter", controllers=("rule-based", "pid"),
     names = [s.name for s in scenarios]
     if len(set(names)) != len(names):
         raise ValueError(f"scenario labels must be unique, got {names}")
-    for s in scenarios:      # a bad city, weather file or period fails here, before any work
-        build_plant(plant, s).close()
-    tasks = [RolloutTask(plant, c, options, label, s)
-             for s in scenarios for label, c, options in _controller_entries(controllers)]
+    for p in plant_list:     # a bad city, weather file or period fails here, before any work
+        for s in scenarios:
+            build_plant(p, s).close()
+    tasks = [RolloutTask(p, c, options, label, s) for p in plant_list for s in scenarios
+             for label, c, options in _controller_entries(controllers)]
 
-    steps = [_steps_of(plant, t.scenario) for t in tasks]
+    steps = [_steps_of(t.plant, t.scenario) for t in tasks]
     in_steps = all(n is not None for n in steps)
     bar = tqdm(total=sum(steps) if in_steps else len(tasks), disable=not progress,
                unit=" steps" if in_steps else " rollouts", desc="compare", leave=False)
@@ -173,8 +184,7 @@ def compare(plant="datacenter", controllers=("rule-based", "pid"),
             rows.append(outcome[0])
             trajs.append(outcome[1])
         else:
-            key = (plant if isinstance(plant, str) else getattr(plant, "__name__", "plant"),
-                   task.scenario.name, task.label)
+            key = (_plant_name(task.plant), task.scenario.name, task.label)
             errors[key] = f"{type(error).__name__}: {error}"
 
     try:
@@ -199,10 +209,11 @@ def compare(plant="datacenter", controllers=("rule-based", "pid"),
     finally:
         bar.close()
 
-    order = {(t.scenario.name, t.label): i for i, t in enumerate(tasks)}
+    order = {(_plant_name(t.plant), t.scenario.name, t.label): i for i, t in enumerate(tasks)}
     table = pd.DataFrame(rows, columns=None if rows else ID_COLUMNS)
     if rows:
-        table["_order"] = [order[(r["scenario"], r["controller"])] for r in rows]
+        table["_order"] = [order.get((r["plant"], r["scenario"], r["controller"]), 0)
+                           for r in rows]
         table = table.sort_values("_order").drop(columns="_order").reset_index(drop=True)
     trajectories = pd.concat(trajs, ignore_index=True) if trajs else pd.DataFrame()
     results = Results(table, trajectories, errors)

@@ -5,7 +5,7 @@ Each plant is a :class:`gymnasium.Env` whose ``step`` is one control interval, w
 
 >>> import plants
 >>> plants.names()
-['datacenter', 'single-zone']
+['datacenter', 'single-zone', 'datacenter-eplus']
 >>> env = plants.make("datacenter", city="SF", days=7)
 """
 from __future__ import annotations
@@ -20,6 +20,7 @@ __all__ = ["names", "make", "PlantSpec", "PlantModel", "Transition"]
 _REGISTRY = {
     "datacenter": "plants.datacenter:DataCenterPlant",
     "single-zone": "plants.single_zone:SingleZonePlant",
+    "datacenter-eplus": "plants.datacenter_eplus:DataCenterEplusPlant",
 }
 
 

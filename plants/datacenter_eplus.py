@@ -159,6 +159,11 @@ class _Simulation:
         self.dir = Path(tempfile.mkdtemp(prefix="toolkit-eplus-"))
         self.model_path = self.dir / "model.epJSON"
         self.model_path.write_text(json.dumps(model))
+        if str(weather).endswith(".gz"):       # the bundled weather is gzipped; EnergyPlus
+            import gzip                         # reads plain EPW only
+            plain = self.dir / "weather.epw"
+            plain.write_bytes(gzip.decompress(Path(weather).read_bytes()))
+            weather = plain
         self.weather = weather
         self.loading = loading
         self.n_steps = n_steps

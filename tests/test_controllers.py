@@ -16,7 +16,9 @@ def controller_name(request):
 
 @pytest.fixture(params=plants.names())
 def env(request):
-    return plants.make(request.param, days=0.25)
+    # EnergyPlus runs whole days; the others take a short episode.
+    days = 0.25 if plants.plant_class(request.param).has_model else 1
+    return plants.make(request.param, days=days)
 
 
 def test_controller_follows_the_protocol(controller_name, env):
@@ -41,7 +43,8 @@ def test_controller_is_deterministic_for_a_seed(controller_name, env):
     def actions():
         ctrl = controllers.make(controller_name)
         obs, info = env.reset(seed=2)
-        ctrl.reset(env.plant_spec, env.model(), 2)
+        model = env.model() if env.has_model else None
+        ctrl.reset(env.plant_spec, model, 2)
         out = []
         for _ in range(5):
             a = ctrl.act(obs, info)

@@ -1,0 +1,119 @@
+"""The data center on real EnergyPlus: the same contract as the embedded plant."""
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import plants
+import toolkit
+from plants.datacenter_eplus import EnergyPlusError
+
+HOLD = np.array([16.0, 16.0, 7.0, 7.0])
+
+
+def run(env, action, seed=0):
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    truncated = False
+    while not truncated:
+        obs, _, _, truncated, _ = env.step(action)
+        out.append(obs)
+    return np.array(out)
+
+
+def test_three_day_episode_has_96_steps_a_day_and_plausible_values():
+    env = plants.make("datacenter-eplus", city="SF", days=3)
+    obs = run(env, HOLD)
+    assert len(obs) == 1 + 3 * 96
+    assert np.all(np.isfinite(obs))
+    assert 15 < obs[1:, 1:3].mean() < 30                  # zone temperatures, °C
+    assert 50e3 < obs[1:, 3].mean() < 200e3               # IT power, W
+    assert obs[1:, 4].min() > 0                           # HVAC power, W
+
+
+def test_same_spec_as_the_embedded_plant_except_its_name():
+    a = plants.plant_class("datacenter").plant_spec
+    b = plants.plant_class("datacenter-eplus").plant_spec
+    assert b.name == "datacenter-eplus"
+    for field in ("observation_names", "action_names", "action_low", "action_high",
+                  "action_max_change", "comfort_band", "control_interval"):
+        assert getattr(a, field) == getattr(b, field)
+
+
+def test_actuators_move_what_they_should():
+    # Golden in July: warm enough that the coils, not only the economizer, carry the load.
+    def mean_obs(action):
+        env = plants.make("datacenter-eplus", city="Golden", start_day=190, days=1)
+        return run(env, action)[48:].mean(axis=0)      # the second half: past the transient
+
+    base = mean_obs(HOLD)
+    colder = mean_obs(HOLD - np.array([2.0, 2.0, 0, 0]))
+    more_flow = mean_obs(HOLD + np.array([0, 0, 2.0, 2.0]))
+    assert colder[1] < base[1] and colder[2] < base[2]
+    assert colder[4] > base[4]
+    assert more_flow[1] < base[1] and more_flow[2] < base[2]
+    assert more_flow[4] > base[4]
+
+
+def test_two_episodes_in_a_row_are_identical():
+    env = plants.make("datacenter-eplus", city="Chicago", days=1)
+    first = run(env, HOLD, seed=3)
+    second = run(env, HOLD, seed=3)
+    np.testing.assert_array_equal(first, second)
+
+
+def test_malformed_building_file_raises_with_the_error_file_tail(tmp_path):
+    bad = tmp_path / "broken.epJSON"
+    bad.write_text('{"Version": {"Version 1": {"version_identifier": "25.2"}}, '
+                   '"Zone": {"West Zone": {"x_origin": "not a number"}}}')
+    env = plants.make("datacenter-eplus", model=str(bad), days=1)
+    start = time.monotonic()
+    with pytest.raises(EnergyPlusError, match="eplusout.err|Severe|Fatal"):
+        env.reset(seed=0)
+    assert time.monotonic() - start < 60
+    not_json = tmp_path / "garbage.epJSON"
+    not_json.write_text("{ this is not json")
+    with pytest.raises(ValueError, match="garbage.epJSON"):
+        plants.make("datacenter-eplus", model=str(not_json))
+
+
+def test_missing_weather_or_model_file_raises_clearly(tmp_path):
+    with pytest.raises(FileNotFoundError, match="nowhere.epw"):
+        plants.make("datacenter-eplus", weather=str(tmp_path / "nowhere.epw"))
+    with pytest.raises(FileNotFoundError, match="nomodel.epJSON"):
+        plants.make("datacenter-eplus", model=str(tmp_path / "nomodel.epJSON"))
+
+
+def test_users_own_model_file_with_the_same_names_drives_the_same(tmp_path):
+    from plants.eplus_building import write_epjson
+    path = write_epjson(tmp_path / "my_datacenter.epJSON")
+    own = run(plants.make("datacenter-eplus", model=str(path), days=1), HOLD)
+    default = run(plants.make("datacenter-eplus", days=1), HOLD)
+    np.testing.assert_allclose(own, default)
+
+
+def test_close_stops_a_running_simulation_and_its_thread():
+    before = threading.active_count()
+    env = plants.make("datacenter-eplus", days=3)
+    env.reset(seed=0)
+    for _ in range(10):
+        env.step(HOLD)
+    assert threading.active_count() == before + 1
+    env.close()
+    assert threading.active_count() == before
+    env.close()                          # closing twice is harmless
+
+
+def test_whole_days_only():
+    with pytest.raises(ValueError, match="whole days"):
+        plants.make("datacenter-eplus", days=0.5)
+
+
+def test_compare_puts_both_plants_in_one_table():
+    res = toolkit.compare(["datacenter", "datacenter-eplus"], ["rule-based", "pid"],
+                          toolkit.Scenario(city="SF", days=1), progress=False)
+    assert list(res.table["plant"]) == ["datacenter"] * 2 + ["datacenter-eplus"] * 2
+    assert res.table["tvr"].notna().all()
+    d = res.trajectories.groupby("plant")["d_L_west"].apply(np.asarray)
+    np.testing.assert_array_equal(d["datacenter"][:96], d["datacenter-eplus"][:96])

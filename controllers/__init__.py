@@ -2,7 +2,7 @@
 
 >>> import controllers
 >>> controllers.names()
-['constant', 'rule-based', 'pid']
+['constant', 'rule-based', 'pid', 'lqr', 'lqr+observer', 'lqr+kalman']
 >>> ctrl = controllers.make("pid", kp=0.5)
 
 Every controller follows :class:`~controllers.base.Controller`: ``reset(spec, model, seed)``,
@@ -21,6 +21,9 @@ _REGISTRY = {
     "constant": "controllers.baselines:ConstantController",
     "rule-based": "controllers.baselines:RuleBasedController",
     "pid": "controllers.pid:PIDController",
+    "lqr": "controllers.lqr:LQRController",
+    "lqr+observer": "controllers.lqr:LQRObserverController",
+    "lqr+kalman": "controllers.lqr:LQRKalmanController",
 }
 
 

@@ -16,7 +16,7 @@ the state (the flow multiplies the state: bilinear), so the step from the curren
 with the Jacobian *at that estimate* — one matrix exponential of ``[[A, I, 0], [0, 0, 0],
 [I, 0, 0]]`` — is exact for them (for a general model it is the exponential-Euler step). The
 same exponential gives the interval average, for sensors that report averages over the step
-(the data center: ``output_timing="average"``); then the observation of step ``k``, received
+(the data center: timing ``"average"``, :data:`OBSERVATION_TIMING`); then the observation of step ``k``, received
 at the next decision, corrects the estimate of ``x_k`` before it is propagated to ``x_{k+1}``.
 Instantaneous sensors (``"end"``, the single zone) correct after the prediction.
 
@@ -27,8 +27,11 @@ They differ in the correction gain:
   dynamics ``A22 - L A12`` placed by ``control.place``. Poles: each continuous-time observer
   time constant is the plant's dominant (slowest) time constant divided by ``speedup``
   (default 4), spread by ``spread`` (default ±20 %) so the poles are distinct, and mapped to
-  discrete time with ``exp(-dt/τ)``. Single zone: τ_dom = 13.8 min, poles ≈ 0.72–0.78 per
-  1-min step; data center: τ_dom = 2.3 h (internal mass), poles ≈ 0.59–0.69 per 15-min step.
+  discrete time with ``exp(-dt/τ)``. ``L`` is designed once on the nominal linearisation;
+  with averaging sensors the sensed combination depends on the flow, so ``Q`` is rebuilt
+  from the current Jacobian every step (``T`` and ``L`` fixed). Single zone: τ_dom = 13.8 min (zone air), poles 0.70
+  and 0.78 per 1-min step; data center: τ_dom = 2.3 h (internal mass), poles 0.58, 0.63,
+  0.66 and 0.69 per 15-min step.
 - :class:`AugmentedKalmanFilter` (filterpy): loads as random walks with per-step standard
   deviations ``load_std``; the extended filter relinearises at the current estimate every
   step (``filterpy.kalman.ExtendedKalmanFilter``), the linear one uses the nominal
@@ -51,15 +54,16 @@ from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 import control
 from plants.spec import PlantModel
 
-from .linearize import jacobian_function, linearize, observability, sensor_outputs
+from .linearize import (continuous_jacobians, jacobian_function, linearize, observability,
+                        sensor_outputs)
 
 __all__ = ["LoadModel", "default_loads", "augment_with_loads", "observation_timing",
-           "typical_scale", "OBSERVATION_TIMING", "ReducedOrderObserver",
+           "typical_scale", "OBSERVATION_TIMING", "UNIT_SCALE", "ReducedOrderObserver",
            "AugmentedKalmanFilter", "ESTIMATORS", "make_estimator"]
 
 #: How each plant's sensors report: ``"average"`` over the step (the data center's
 #: observations are interval averages) or ``"end"``, the value at the end of the step.
-OBSERVATION_TIMING = {"datacenter": "average"}
+OBSERVATION_TIMING = {"datacenter": "average", "datacenter-eplus": "average"}
 
 #: Typical magnitude of a deviation per unit (Bryson scales, noise levels, rank scaling).
 UNIT_SCALE = {"degC": 1.0, "degF": 1.0, "K": 1.0, "lb/lb": 1e-3, "kg/kg": 1e-3}
@@ -111,7 +115,7 @@ class LoadModel:
 
 
 def default_loads(spec, model: PlantModel) -> LoadModel:
-    """The unmeasured loads of a plant (see the module docstring).
+    """The unmeasured loads of a plant model (see the module docstring).
 
     Single zone: ``Qo`` and ``Mo`` (scale 10 % of nominal). Data center: an additive heat gain
     per zone, W, entering the zone air balance as ``1/C_air`` (scale 1 kW, about 2 % of a
@@ -121,24 +125,29 @@ def default_loads(spec, model: PlantModel) -> LoadModel:
     Parameters
     ----------
     spec : PlantSpec
-        The plant's spec (its name selects the load model).
+        The plant's spec (unused by the built-in load models; kept for plant-specific ones).
     model : PlantModel
         The plant model.
     """
     nx = model.nx
-    if spec.name == "single-zone":
+    # Chosen by the model's structure, so that a plant using one of these models as its
+    # belief (EnergyPlus with the embedded data-center model) gets the same loads.
+    dist, outs = set(model.disturbance_names), set(model.output_names)
+    if {"Qo", "Mo"} <= dist:
         idx = tuple(model.disturbance_names.index(n) for n in ("Qo", "Mo"))
         nominal = np.asarray(model.d0, float)[list(idx)]
         return LoadModel(names=("Qo", "Mo"), units=tuple(model.disturbance_units[i] for i in idx),
                          disturbance_index=idx, additive=np.zeros((nx, 0)), nominal=nominal,
                          scale=0.1 * np.abs(nominal))
-    if spec.name == "datacenter":
-        p = model.params
+    if {"L_west", "L_east"} <= dist and "P_ite" in outs:
+        # 1 W of extra heat moves the state as 1 W more IT heat does: the CPU-loading
+        # column of ∂f/∂d divided by the IT power's ∂P_ite/∂L (all IT power heats the air).
+        jac = continuous_jacobians(model, model.x0, model.u0, model.d0)
+        p_ite = list(model.output_names).index("P_ite")
         G = np.zeros((nx, 2))
         for j, zone in enumerate(("west", "east")):
-            c_air = (p["air_density"] * p["air_cp"] * p[f"{zone}.floor_area"]
-                     * p[f"{zone}.height"])                          # J/K
-            G[model.state_names.index(f"T_air_{zone}"), j] = 1.0 / c_air   # K/s per W
+            col = list(model.disturbance_names).index(f"L_{zone}")
+            G[:, j] = jac.E[:, col] / jac.F[p_ite, col]                 # K/s per W
         return LoadModel(names=("Q_west", "Q_east"), units=("W", "W"), disturbance_index=(),
                          additive=G, nominal=np.zeros(2), scale=np.full(2, 1000.0))
     measured = list(model.measured_states)
@@ -510,7 +519,8 @@ class AugmentedKalmanFilter(_Estimator):
         if self.timing == "average":
             # Correct x_k with the average of step k, then propagate with the same step.
             H = self.S @ dz_avg
-            kf.update(m.reshape(-1, 1), HJacobian=lambda _x: H, Hx=lambda _x: (self.S @ z_avg).reshape(-1, 1))
+            m_hat = (self.S @ z_avg).reshape(-1, 1)
+            kf.update(m.reshape(-1, 1), HJacobian=lambda _x: H, Hx=lambda _x: m_hat)
             z_next = self._local(kf.x.ravel(), u, d)[0]
             self._predict(z_next, Phi)
         else:

@@ -345,6 +345,14 @@ def _scaled(A, M, scale_x, scale_m, left: bool):
     return A * sx[None, :] / sx[:, None], M * sx[None, :] / sm[:, None]
 
 
+def _magnitude(values, n):
+    """Default scale: the operating point's magnitude, 1 where it is zero or unknown."""
+    if values is None:
+        return np.ones(n)
+    v = np.abs(np.asarray(values, dtype=float))
+    return np.where(v > 0, v, 1.0)
+
+
 def _rank(matrix, rtol):
     s = np.linalg.svd(matrix, compute_uv=False)
     return int(np.sum(s > rtol * max(s[0], np.finfo(float).tiny))) if s.size else 0
@@ -377,9 +385,11 @@ def controllability(lin, *, inputs=None, state_scale=None, input_scale=None,
     inputs : sequence of int, optional
         Columns of ``B`` that the controller uses; default all.
     state_scale, input_scale : array_like, optional
-        Typical magnitude of each state and input, in their units; the test runs on the model
-        scaled by them so that mixed units (°F next to lb/lb next to Btu/h) do not decide the
-        numerical rank. Default 1.
+        Typical magnitude of each state and input (of all of ``B``'s columns), in their
+        units; the test runs on the model scaled by them so that mixed units (°F next to
+        lb/lb next to Btu/h) do not decide the numerical rank. Default: the magnitude of the
+        operating point ``x0``, ``u0`` of a :class:`DiscreteLinearModel` (1 where it is zero),
+        else 1.
     rtol : float, optional
         Singular values below ``rtol`` times the largest count as zero (dimensionless).
 
@@ -389,6 +399,10 @@ def controllability(lin, *, inputs=None, state_scale=None, input_scale=None,
     """
     A, B = (lin.A, lin.B) if hasattr(lin, "A") else lin
     A, B = np.atleast_2d(np.asarray(A, float)), np.asarray(B, float).reshape(len(A), -1)
+    if state_scale is None:
+        state_scale = _magnitude(getattr(lin, "x0", None), A.shape[0])
+    if input_scale is None:
+        input_scale = _magnitude(getattr(lin, "u0", None), B.shape[1])
     if inputs is not None:
         B = B[:, list(inputs)]
         if input_scale is not None:
@@ -411,7 +425,8 @@ def observability(lin, measured=None, *, state_scale=None, output_scale=None,
     measured : sequence of int, optional
         Rows of ``C`` that are measured; default all.
     state_scale, output_scale : array_like, optional
-        Typical magnitude of each state and measured output (see :func:`controllability`).
+        Typical magnitude of each state and of each *measured* output; default the magnitude
+        of ``x0`` and ``y0`` of a :class:`DiscreteLinearModel` (see :func:`controllability`).
     rtol : float, optional
         Relative singular-value threshold of the rank decisions (dimensionless).
 
@@ -421,6 +436,11 @@ def observability(lin, measured=None, *, state_scale=None, output_scale=None,
     """
     A, C = (lin.A, lin.C) if hasattr(lin, "A") else lin
     A, C = np.atleast_2d(np.asarray(A, float)), np.atleast_2d(np.asarray(C, float))
+    if state_scale is None:
+        state_scale = _magnitude(getattr(lin, "x0", None), A.shape[0])
+    if output_scale is None:
+        output_scale = _magnitude(getattr(lin, "y0", None), C.shape[0])
+        output_scale = output_scale if measured is None else output_scale[list(measured)]
     if measured is not None:
         C = C[list(measured), :]
     As, Cs = _scaled(A, C, state_scale, output_scale, left=False)

@@ -26,7 +26,7 @@ Weights, Bryson's rule unless overridden (``Q``, ``R``, ``q_integral``):
 Law (every step), with ``x̂, ℓ̂`` from the estimator (:mod:`controllers.estimators`; the
 reduced-order observer by default) and the measured part of ``d`` from ``info``::
 
-    (x_s, u_s) = steady-state target for the set points, d and ℓ̂   (min ‖R^½ δu_s‖)
+    (x_s, u_s) = steady-state target for the set points, d and ℓ̂   (min ‖δu_s / max_du‖)
     u = u_s - Kx (x̂ - x_s) - Kq q
 
 The target puts the estimated loads and the measured weather and IT load in as feedforward;
@@ -48,7 +48,7 @@ import control
 from .base import BaseController
 from .estimators import (augment_with_loads, default_loads, make_estimator,
                          observation_timing, typical_scale)
-from .linearize import controllability, linearize
+from .linearize import controllability, linearize, sensor_outputs
 
 __all__ = ["LQRController", "LQRObserverController", "LQRKalmanController",
            "integral_augmentation", "bryson_weights", "steady_state_target"]
@@ -179,6 +179,21 @@ class LQRController(BaseController):
         0.001 lb/lb).
     input_fraction : float, optional
         Bryson's largest input deviation as a fraction of each input's range (default 0.25).
+
+    Attributes
+    ----------
+    lin : DiscreteLinearModel
+        Linearisation of the load-augmented model at the operating point (after ``reset``).
+    A_aug, B_aug, Q_aug, R_input : numpy.ndarray
+        The design problem: plant plus integrators, and its weights.
+    K, riccati, closed_loop_poles : numpy.ndarray
+        ``control.dlqr``'s gain ``[Kx, Kq]``, Riccati solution and closed-loop eigenvalues.
+    estimator_ : ReducedOrderObserver or AugmentedKalmanFilter or None
+        The estimator in use.
+    log : dict of list
+        Per ``act``: ``"x_hat"`` (state estimate), ``"load_hat"`` (load estimate, in the
+        units of :func:`~controllers.estimators.default_loads`) and ``"u_target"`` (the
+        steady-state input), for plots of estimates against the true loads.
     """
 
     name = "lqr"
@@ -309,7 +324,6 @@ class LQRController(BaseController):
             if options:
                 raise ValueError(f"controller {self.name!r}: estimator_options given without "
                                  "an estimator")
-            from .linearize import sensor_outputs
             self._sensors = sensor_outputs(model)
             return None
         est = make_estimator(self.estimator, **options)

@@ -21,8 +21,11 @@ calibrated against EnergyPlus; the others come from the EnergyPlus example (FACT
 """
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import asdict, dataclass, field, replace
+from functools import lru_cache
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -66,6 +69,10 @@ class ZoneParams:
         coil, 0.3 for the chilled-water plant).
     lights_power : float
         Lighting power, W (the example's ~284 W split by floor area), heat to the zone.
+    air_capacity_multiplier : float
+        Effective heat capacity of the zone air relative to the air alone (1 = the air; above
+        1 lumps in the return plenum and furnishings, as EnergyPlus's zone capacitance
+        multiplier does).
     """
 
     floor_area: float
@@ -77,6 +84,7 @@ class ZoneParams:
     cooling_cop: float
     cooling_aux_fraction: float
     lights_power: float
+    air_capacity_multiplier: float = 1.0
 
     @property
     def volume(self) -> float:
@@ -176,8 +184,8 @@ class DataCenterParams:
         return (self.west, self.east)
 
     def air_capacity(self, zone: ZoneParams) -> float:
-        """Heat capacity of a zone's air, J/K."""
-        return self.air_density * self.air_cp * zone.volume
+        """Effective heat capacity of a zone's air, J/K."""
+        return self.air_density * self.air_cp * zone.volume * zone.air_capacity_multiplier
 
     # Parameters perturbed by ``model(mismatch=...)``: the uncertain, calibrated ones.
     UNCERTAIN_SHARED = ("recirculation_fraction", "fan_efficiency", "evaporative_power_ratio",
@@ -194,6 +202,12 @@ class DataCenterParams:
                  for name, z in (("west", self.west), ("east", self.east))}
         return replace(self, **shared, **zones)
 
+    @classmethod
+    def calibrated(cls) -> "DataCenterParams":
+        """The parameters fitted to EnergyPlus (``benchmarks/calibrate.py``), or the nominal
+        ones when no calibration file ships; provenance in :data:`CALIBRATION_FILE`."""
+        return _load_calibration()
+
     def flat(self) -> dict:
         """All parameters as a flat ``{name: value}`` dict (zone entries prefixed)."""
         out = {}
@@ -205,6 +219,22 @@ class DataCenterParams:
             else:
                 out[key] = value
         return out
+
+
+#: Fitted defaults of the embedded plant and their provenance (written by
+#: ``benchmarks/calibrate.py --write``).
+CALIBRATION_FILE = str(Path(__file__).with_name("data") / "datacenter_calibration.json")
+
+
+@lru_cache(maxsize=1)
+def _load_calibration() -> DataCenterParams:
+    path = Path(CALIBRATION_FILE)
+    if not path.exists():
+        return DataCenterParams()
+    payload = json.loads(path.read_text())["params"]
+    zones = {k: ZoneParams(**payload.pop(k)) for k in ("west", "east")}
+    payload = {k: tuple(v) if isinstance(v, list) else v for k, v in payload.items()}
+    return DataCenterParams(**payload, **zones)
 
 
 # ---------------------------------------------------------------- physics (written once)
@@ -471,7 +501,8 @@ class DataCenterPlant(PlantEnv):
         0.1), drawn per step from the reset seed; both zones share the schedule, as in the
         EnergyPlus example.
     params : DataCenterParams, optional
-        Physical parameters; defaults are documented on :class:`DataCenterParams`.
+        Physical parameters; default :meth:`DataCenterParams.calibrated` (nominal values
+        documented on :class:`DataCenterParams`, fitted to EnergyPlus where uncertain).
     """
 
     plant_spec = PlantSpec(
@@ -510,7 +541,7 @@ class DataCenterPlant(PlantEnv):
         self.load_noise = float(options.get("load_noise", 0.1))
         if not np.isfinite(self.load_noise) or self.load_noise < 0:
             raise ValueError(f"load_noise must be a non-negative number, got {self.load_noise}")
-        self.params = options.get("params") or DataCenterParams()
+        self.params = options.get("params") or DataCenterParams.calibrated()
         if not isinstance(self.params, DataCenterParams):
             raise TypeError("params must be a DataCenterParams")
         super().__init__(days=options.get("days", 7.0), start_day=options.get("start_day", 0),

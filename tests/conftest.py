@@ -1,6 +1,10 @@
 """Shared fixtures: small plants for fast tests."""
 import os
 
+# One BLAS thread: the controllers' small matrix exponentials slow down by 100x when
+# multi-threaded OpenBLAS competes for the two cores with other work.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import matplotlib
 import pytest
 

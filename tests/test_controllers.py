@@ -9,24 +9,50 @@ from controllers.base import Controller
 from plants.spec import Transition
 
 
+def _needs_model(name):
+    return bool(getattr(controllers.controller_class(name), "needs_model", False))
+
+
+# Every controller on every plant it can run on: model-based controllers need a symbolic
+# model, which the EnergyPlus plant does not have (test_model_based_controller_refuses_...).
+PAIRS = [(c, p) for c in controllers.names() for p in plants.names()
+         if plants.plant_class(p).has_model or not _needs_model(c)]
+
+
 @pytest.fixture(params=controllers.names())
 def controller_name(request):
     return request.param
 
 
-@pytest.fixture(params=plants.names())
-def env(request):
+@pytest.fixture
+def env(plant_name):
     # EnergyPlus runs whole days; the others take a short episode.
-    days = 0.25 if plants.plant_class(request.param).has_model else 1
-    return plants.make(request.param, days=days)
+    days = 0.25 if plants.plant_class(plant_name).has_model else 1
+    return plants.make(plant_name, days=days)
 
 
+def test_model_based_controllers_refuse_a_plant_without_a_model():
+    without = [p for p in plants.names() if not plants.plant_class(p).has_model]
+    for name in controllers.names():
+        if _needs_model(name):
+            for plant in without:
+                with pytest.raises(toolkit.RolloutError, match="needs a plant model"):
+                    toolkit.rollout(plant, controllers.make(name),
+                                    toolkit.Scenario(city="SF", days=1))
+
+
+def _model_for(ctrl, env):
+    """The plant's model for a model-based controller; None for model-free ones."""
+    return env.model() if getattr(ctrl, "needs_model", False) else None
+
+
+@pytest.mark.parametrize("controller_name, plant_name", PAIRS)
 def test_controller_follows_the_protocol(controller_name, env):
     ctrl = controllers.make(controller_name)
     assert isinstance(ctrl, Controller)
     assert isinstance(ctrl.name, str) and ctrl.name
     spec = env.plant_spec
-    model = env.model() if getattr(ctrl, "needs_model", False) else None
+    model = _model_for(ctrl, env)
     obs, info = env.reset(seed=0)
     ctrl.reset(spec, model, 0)
     for _ in range(5):
@@ -39,11 +65,12 @@ def test_controller_follows_the_protocol(controller_name, env):
     assert ctrl.train_env_steps >= 0
 
 
+@pytest.mark.parametrize("controller_name, plant_name", PAIRS)
 def test_controller_is_deterministic_for_a_seed(controller_name, env):
     def actions():
         ctrl = controllers.make(controller_name)
+        model = _model_for(ctrl, env)
         obs, info = env.reset(seed=2)
-        model = env.model() if env.has_model else None
         ctrl.reset(env.plant_spec, model, 2)
         out = []
         for _ in range(5):

@@ -3,8 +3,7 @@
 The procedure (``benchmarks/calibrate.py`` runs it end to end):
 
 1. :func:`random_safe_actions` draws the paper's exploration: every step each action moves by
-   ``Δ·z``, ``z ~ U(-1, 1)``, inside the bounds, held for a few steps so the slow thermal mass
-   is excited too.
+   ``Δ·z``, ``z ~ U(-1, 1)``, inside the bounds.
 2. :func:`collect` plays those actions on ``datacenter-eplus`` (and on any other plant) through
    :func:`toolkit.rollout`, so the trajectories carry the same disturbances as the scenario.
 3. :func:`fit` adjusts the uncertain parameters of :class:`plants.datacenter.DataCenterParams`
@@ -35,14 +34,15 @@ __all__ = ["random_safe_actions", "ReplayController", "collect", "simulate", "fi
 FIT_PARAMETERS = {
     "west.envelope_ua": (0.2, 5.0), "east.envelope_ua": (0.2, 5.0),
     "west.mass_capacity": (0.1, 10.0), "east.mass_capacity": (0.1, 10.0),
-    "west.mass_conductance": (0.1, 10.0), "east.mass_conductance": (0.1, 10.0),
+    "west.mass_conductance": (0.1, 30.0), "east.mass_conductance": (0.1, 30.0),
+    "west.air_capacity_multiplier": (0.5, 10.0), "east.air_capacity_multiplier": (0.5, 10.0),
     "west.cooling_cop": (0.3, 3.0), "east.cooling_cop": (0.3, 3.0),
     "fan_design_flow": (0.5, 2.0),
     "evaporative_power_ratio": (0.1, 10.0),
 }
 
 
-def random_safe_actions(spec, n_steps: int, rng: np.random.Generator, hold: int = 4
+def random_safe_actions(spec, n_steps: int, rng: np.random.Generator, hold: int = 1
                         ) -> np.ndarray:
     """Random walk of absolute actions within bounds and rate limits, shape (n_steps, n_act).
 

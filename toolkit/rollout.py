@@ -120,7 +120,11 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     except NotImplementedError:
         model = None
     obs, info = env.reset(seed=scenario.seed)
-    controller.reset(spec, model, scenario.seed)
+    try:
+        controller.reset(spec, model, scenario.seed)
+    except Exception as exc:
+        env.close()
+        raise RolloutError(f"{where}: reset() raised: {type(exc).__name__}: {exc}") from exc
     safety = SafetyLayer(spec)
     forecast_steps = int(getattr(controller, "forecast_steps", 0) or 0)
     n = env.n_steps

@@ -234,3 +234,18 @@ def test_cli_reports_bad_input_without_a_traceback():
     proc = run_cli("compare", "--controllers", "nope", "--days", "1")
     assert proc.returncode == 2
     assert "unknown controller 'nope'" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_regret_columns_appear_with_an_oracle():
+    from toolkit.compare import add_regret
+    table = pd.DataFrame({
+        "plant": ["p"] * 3 + ["p"], "scenario": ["a"] * 3 + ["b"],
+        "controller": ["oracle", "x", "y", "x"], "is_oracle": [True, False, False, False],
+        "energy_kwh": [100.0, 110.0, 95.0, 50.0], "comfort_violation_kh": [1.0, 3.0, 0.5, 2.0]})
+    out = add_regret(table)
+    np.testing.assert_allclose(out["regret_vs_oracle"][:3], [0.0, 10.0, -5.0])
+    np.testing.assert_allclose(out["comfort_regret_kh"][:3], [0.0, 2.0, -0.5])
+    assert np.isnan(out["regret_vs_oracle"][3])        # scenario b had no oracle
+    res = toolkit.compare("datacenter", ["pid"], DAY, progress=False)
+    assert res.table["regret_vs_oracle"].isna().all()
+    assert "regret_vs_oracle" not in res.summary().columns

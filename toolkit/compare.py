@@ -23,7 +23,7 @@ from .results import ID_COLUMNS, Results
 from .rollout import RolloutError, build_plant, rollout
 from .scenario import Scenario
 
-__all__ = ["compare", "RolloutTask", "run_task", "CompareError"]
+__all__ = ["compare", "RolloutTask", "run_task", "CompareError", "add_regret"]
 
 
 class CompareError(RuntimeError):
@@ -66,9 +66,10 @@ class RolloutTask:
 
 def run_task(task: RolloutTask, progress=None) -> tuple[dict, pd.DataFrame]:
     """Run one task; return its KPI row and its trajectory (with identifying columns)."""
-    result = rollout(task.plant, task.build_controller(), task.scenario, progress=progress,
-                     label=task.label)
-    row = {"plant": result.spec.name, "scenario": result.scenario, "controller": task.label}
+    controller = task.build_controller()
+    result = rollout(task.plant, controller, task.scenario, progress=progress, label=task.label)
+    row = {"plant": result.spec.name, "scenario": result.scenario, "controller": task.label,
+           "is_oracle": bool(getattr(controller, "is_oracle", False))}
     row.update(metrics.kpis(result.trajectory, result.spec, result.train_env_steps))
     row.update(steps=len(result.trajectory), wall_s=result.wall_s)
     traj = result.trajectory
@@ -105,6 +106,30 @@ def _controller_entries(ctrls) -> list[tuple[str, Any, dict]]:
     if not entries:
         raise ValueError("compare() needs at least one controller")
     return entries
+
+
+def add_regret(table: pd.DataFrame) -> pd.DataFrame:
+    """Add regret columns wherever an oracle controller ran on the same plant and scenario.
+
+    ``regret_vs_oracle``: extra energy over the oracle's, % of the oracle's energy;
+    ``comfort_regret_kh``: extra comfort violation over the oracle's, K·h. Rows without an
+    oracle in their (plant, scenario) get NaN; the oracle itself gets 0.
+    """
+    table = table.copy()
+    table["regret_vs_oracle"] = float("nan")
+    table["comfort_regret_kh"] = float("nan")
+    if "is_oracle" not in table or not table["is_oracle"].any():
+        return table
+    for (plant, scenario), group in table.groupby(["plant", "scenario"]):
+        oracle = group[group["is_oracle"]]
+        if oracle.empty:
+            continue
+        energy = float(oracle["energy_kwh"].iloc[0])
+        comfort = float(oracle["comfort_violation_kh"].iloc[0])
+        idx = group.index
+        table.loc[idx, "regret_vs_oracle"] = 100.0 * (group["energy_kwh"] - energy) / energy
+        table.loc[idx, "comfort_regret_kh"] = group["comfort_violation_kh"] - comfort
+    return table
 
 
 def _plant_name(plant) -> str:
@@ -215,6 +240,8 @@ def compare(plant="datacenter", controllers=("rule-based", "pid"),
         table["_order"] = [order.get((r["plant"], r["scenario"], r["controller"]), 0)
                            for r in rows]
         table = table.sort_values("_order").drop(columns="_order").reset_index(drop=True)
+    if rows:
+        table = add_regret(table)
     trajectories = pd.concat(trajs, ignore_index=True) if trajs else pd.DataFrame()
     results = Results(table, trajectories, errors)
     if errors and raise_on_error:

@@ -40,9 +40,15 @@ class Results:
 
     def summary(self, columns=("daily_avg_power_kw", "tvr", "energy_kwh", "hvac_energy_kwh",
                                "comfort_violation_kh", "pue", "clipped_steps",
-                               "decision_ms_mean")) -> pd.DataFrame:
-        """The KPI table indexed by plant, scenario and controller, with the main columns."""
-        cols = [c for c in columns if c in self.table.columns]
+                               "decision_ms_mean", "regret_vs_oracle", "comfort_regret_kh")
+                ) -> pd.DataFrame:
+        """The KPI table indexed by plant, scenario and controller, with the main columns.
+
+        Regret columns appear only when an oracle was part of the comparison.
+        """
+        cols = [c for c in columns if c in self.table.columns
+                and not (c in ("regret_vs_oracle", "comfort_regret_kh")
+                         and self.table[c].isna().all())]
         return self.table.set_index(ID_COLUMNS)[cols]
 
     # ---------------------------------------------------------------------------- plot

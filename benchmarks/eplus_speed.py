@@ -34,6 +34,7 @@ import argparse
 import gc
 import gzip
 import json
+import os
 import resource
 import shutil
 import statistics
@@ -109,31 +110,209 @@ def run_api(days: int) -> int:
     return steps
 
 
-def timed(label: str, run, repeats: int) -> list[float]:
-    times = []
+def timed(label: str, run, repeats: int) -> tuple[list[float], list[float]]:
+    """Wall times (perf_counter) and process CPU times (all threads) of ``repeats`` runs, s."""
+    walls, cpus = [], []
     for i in range(repeats):
         gc.collect()
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         run()
-        times.append(time.perf_counter() - t0)
-        print(f"  {label} run {i + 1}/{repeats}: {times[-1]:7.2f} s   "
-              f"(RSS now {rss_mib():6.1f} MiB)", flush=True)
-    return times
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+        print(f"  {label} run {i + 1}/{repeats}: {walls[-1]:7.2f} s wall, {cpus[-1]:7.2f} s CPU"
+              f"   (RSS now {rss_mib():6.1f} MiB)", flush=True)
+    return walls, cpus
 
 
-def profile_api(days: int, top: int = 25) -> None:
-    """cProfile one API run; the caller's thread only (EnergyPlus runs on its worker)."""
+def load_line() -> str:
+    """The machine's load: other processes stretch the wall times, and the API's hand-offs
+    between two threads most (each waits for the other to be scheduled)."""
+    try:
+        one, five, _ = os.getloadavg()
+        return f"load average {one:.2f} (1 min), {five:.2f} (5 min) on {os.cpu_count()} CPUs"
+    except OSError:
+        return f"{os.cpu_count()} CPUs"
+
+
+def count_plain_system_timesteps(days: int, epw_gz: str) -> tuple[int, float]:
+    """Diagnostic: the plain run again with one counting callback; (system timesteps, s)."""
+    from pyenergyplus.api import EnergyPlusAPI
+
+    api = EnergyPlusAPI()
+    ex = api.exchange
+    work = Path(tempfile.mkdtemp(prefix="eplus-speed-"))
+    count = [0]
+
+    def on_system_timestep(state):
+        if (ex.api_data_fully_ready(state) and not ex.warmup_flag(state)
+                and ex.kind_of_sim(state) == 3):
+            count[0] += 1
+    try:
+        model = work / "model.epJSON"
+        model.write_text(json.dumps(prepare_model(build_epjson(), 0, days)))
+        epw = work / "weather.epw"
+        epw.write_bytes(gzip.decompress(Path(epw_gz).read_bytes()))
+        state = api.state_manager.new_state()
+        api.runtime.set_console_output_status(state, False)
+        api.runtime.callback_end_system_timestep_after_hvac_reporting(state, on_system_timestep)
+        t0 = time.perf_counter()
+        api.runtime.run_energyplus(state, ["-d", str(work), "-w", str(epw), str(model)])
+        elapsed = time.perf_counter() - t0
+        api.state_manager.delete_state(state)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return count[0], elapsed
+
+
+def run_callbacks_inline(days: int) -> dict:
+    """Diagnostic: the plant's own EnergyPlus callbacks, but on this thread and without queues.
+
+    Builds the plant's ``_Simulation`` exactly as ``reset`` does (same model, weather, seeded
+    CPU loading) and runs EnergyPlus on the calling thread with the action queue replaced by
+    the constant rule-based action and the observation queue by a counter. What remains is
+    EnergyPlus under the plant's actuation plus the callbacks' Python; the API run adds the
+    thread hand-offs and ``env.step``. Uses private names of plants.datacenter_eplus.
+    """
+    from plants import datacenter_eplus as dce
+
+    class ConstantAction:
+        def get(self, timeout=None):
+            return RULE_BASED
+
+        def put(self, *args, **kwargs):
+            pass
+
+        def put_nowait(self, *args):
+            pass
+
+    class Counter:
+        n = 0
+
+        def put(self, item):
+            Counter.n += 1
+
+    spent = {"predictor": 0.0, "system": 0.0, "zone": 0.0}
+    calls = {"predictor": 0, "system": 0, "zone": 0, "apply": 0}
+
+    env = plants.make("datacenter-eplus", city="SF", days=days)
+    # The disturbances reset(seed=0) draws (column 2: the CPU loading), without starting
+    # EnergyPlus.
+    loading = env._draw_disturbances(np.random.default_rng(0))[:, 2].copy()
+    env.close()
+    sim = dce._Simulation(env._epjson, env.weather.path, loading, env.n_steps,
+                          env.step_timeout, False)
+    sim.actions, sim.events = ConstantAction(), Counter()
+
+    def timed_callback(key, method):
+        def callback(state):
+            t0 = time.thread_time()         # CPU time: insensitive to other processes
+            method(state)
+            spent[key] += time.thread_time() - t0
+            calls[key] += 1
+        return callback
+
+    apply = sim._apply
+
+    def counted_apply(state):
+        calls["apply"] += 1
+        apply(state)
+    sim._apply = counted_apply
+    # The callbacks were registered in __init__ as bound methods; register timed wrappers
+    # in a fresh state instead.
+    sim.api.state_manager.delete_state(sim.state)
+    sim.state = sim.api.state_manager.new_state()
+    sim.api.runtime.set_console_output_status(sim.state, False)
+    for name, key in dce._VARIABLES:
+        sim.api.exchange.request_variable(sim.state, name, key)
+    rt = sim.api.runtime
+    rt.callback_after_predictor_after_hvac_managers(
+        sim.state, timed_callback("predictor", sim._on_predictor))
+    rt.callback_end_system_timestep_after_hvac_reporting(
+        sim.state, timed_callback("system", sim._on_system_timestep))
+    rt.callback_end_zone_timestep_after_zone_reporting(
+        sim.state, timed_callback("zone", sim._on_zone_timestep))
+    c0, t0 = time.process_time(), time.perf_counter()
+    sim._run()
+    elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+    sim.close()
+    return {"elapsed": elapsed, "cpu": cpu, "callbacks": sum(spent.values()), "spent": spent,
+            "calls": calls, "observations": Counter.n}
+
+
+def profile_api(days: int, top: int = 20) -> None:
+    """cProfile one API run, on the caller's thread and on EnergyPlus's worker thread."""
     import cProfile
+    import io
     import pstats
 
-    profiler = cProfile.Profile()
-    profiler.enable()
-    run_api(days)
-    profiler.disable()
-    print(f"\ncProfile of one API run (caller's thread), top {top} by cumulative time:")
-    pstats.Stats(profiler).sort_stats("cumulative").print_stats(top)
-    print(f"top {top} by own time:")
-    pstats.Stats(profiler).sort_stats("tottime").print_stats(top)
+    from plants import datacenter_eplus as dce
+
+    worker = cProfile.Profile()
+    original_run = dce._Simulation._run
+
+    def profiled_run(self):          # cProfile profiles only the thread that enables it
+        worker.enable()
+        try:
+            original_run(self)
+        finally:
+            worker.disable()
+
+    caller = cProfile.Profile()
+    dce._Simulation._run = profiled_run
+    try:
+        caller.enable()
+        t0 = time.perf_counter()
+        run_api(days)
+        elapsed = time.perf_counter() - t0
+        caller.disable()
+    finally:
+        dce._Simulation._run = original_run
+    print(f"\ncProfile of one API run ({elapsed:.2f} s under the profiler)")
+    for label, profile, sort in (("caller's thread (env.step)", caller, "tottime"),
+                                 ("EnergyPlus worker thread (callbacks)", worker, "tottime"),
+                                 ("EnergyPlus worker thread (callbacks)", worker, "cumulative")):
+        text = io.StringIO()
+        stats = pstats.Stats(profile, stream=text)
+        stats.strip_dirs().sort_stats(sort).print_stats(top)
+        body = text.getvalue()
+        body = body[body.index("   ncalls"):] if "   ncalls" in body else body
+        print(f"\n--- {label}, top {top} by {sort} ---\n{body.rstrip()}")
+
+
+def diagnose(days: int, epw_gz: str, plain: tuple, api: tuple) -> None:
+    """Where the API's extra time goes: EnergyPlus's own extra work, callbacks, hand-offs.
+
+    The split uses CPU time (``process_time``, ``thread_time``), which other processes on the
+    machine barely disturb; the API's wall time beyond its CPU time is waiting: the two
+    threads handing each step to each other, or a core taken by another process.
+    """
+    steps = days * 96
+    print("\n=== diagnosis ===")
+    print(load_line())
+    n_sys_plain, t_counted = count_plain_system_timesteps(days, epw_gz)
+    print(f"plain run: {n_sys_plain / steps:.2f} system timesteps per zone timestep "
+          f"({t_counted:.2f} s wall with a counting callback)")
+    inline = run_callbacks_inline(days)
+    calls, spent = inline["calls"], inline["spent"]
+    c_inline, c_cb = inline["cpu"], inline["callbacks"]
+    print(f"the plant's callbacks on one thread, no queues: {inline['elapsed']:.2f} s wall, "
+          f"{c_inline:.2f} s CPU = EnergyPlus {c_inline - c_cb:.2f} + callbacks {c_cb:.2f}; "
+          f"{calls['apply'] / steps:.2f} action writes (one per predictor call in the run "
+          "period) per zone timestep; all calls, sizing and warm-up included: "
+          + ", ".join(f"{k} {calls[k]} ({spent[k]:.2f} s CPU)" for k in spent))
+    c_plain, c_api = statistics.median(plain[1]), statistics.median(api[1])
+    w_api = statistics.median(api[0])
+    print("split of the API run (medians), s:")
+    parts = (("plain EnergyPlus (CPU)", c_plain),
+             ("EnergyPlus's extra work under the plant's actuation (CPU)",
+              (c_inline - c_cb) - c_plain),
+             ("the callbacks' Python and ctypes calls (CPU)", c_cb),
+             ("env.step and the queues (CPU; the rest of the API's CPU)", c_api - c_inline),
+             ("waiting: thread hand-offs, other processes (wall - CPU)", w_api - c_api))
+    for label, value in parts:
+        print(f"  {label:<62}{value:>8.2f}  ({100 * value / w_api:5.1f} % of "
+              f"{w_api:.2f} s wall)")
+    profile_api(days)
 
 
 def main(argv=None):
@@ -151,29 +330,33 @@ def main(argv=None):
     print(f"EnergyPlus speed: {args.days} days in San Francisco ({steps} zone timesteps of "
           f"15 min), {args.repeats} repeats; RSS at start {rss_mib():.1f} MiB")
 
+    print(load_line())
     plain = timed("plain", lambda: run_plain(args.days, epw_gz), args.repeats)
     peak_after_plain = peak_rss_mib()
     api = timed("API  ", lambda: run_api(args.days), args.repeats)
     peak_after_api = peak_rss_mib()
+    print(load_line())
 
-    t_plain, t_api = statistics.median(plain), statistics.median(api)
+    t_plain, t_api = statistics.median(plain[0]), statistics.median(api[0])
+    c_plain, c_api = statistics.median(plain[1]), statistics.median(api[1])
     ratio = t_api / t_plain
     print()
-    print(f"{'':<28}{'median s':>10}{'min s':>9}{'max s':>9}{'steps/s':>10}")
-    for label, times in (("plain EnergyPlus", plain), ("gymnasium API (step loop)", api)):
-        med = statistics.median(times)
-        print(f"{label:<28}{med:>10.2f}{min(times):>9.2f}{max(times):>9.2f}"
-              f"{steps / med:>10.0f}")
-    print(f"\nratio API / plain: {ratio:.2f}  (overhead {t_api - t_plain:+.2f} s, "
-          f"{1e6 * (t_api - t_plain) / steps:+.0f} µs per step)")
+    print(f"{'':<28}{'median s':>10}{'min s':>9}{'max s':>9}{'steps/s':>10}{'CPU s':>9}")
+    for label, (walls, cpus) in (("plain EnergyPlus", plain),
+                                 ("gymnasium API (step loop)", api)):
+        med = statistics.median(walls)
+        print(f"{label:<28}{med:>10.2f}{min(walls):>9.2f}{max(walls):>9.2f}"
+              f"{steps / med:>10.0f}{statistics.median(cpus):>9.2f}")
+    print(f"\nratio API / plain: {ratio:.2f} wall  (overhead {t_api - t_plain:+.2f} s, "
+          f"{1e6 * (t_api - t_plain) / steps:+.0f} µs per step); {c_api / c_plain:.2f} on "
+          "CPU time")
     print(f"memory: peak RSS {peak_after_plain:.1f} MiB after the plain runs, "
           f"{peak_after_api:.1f} MiB after the API runs (getrusage maxrss); "
           f"RSS now {rss_mib():.1f} MiB")
     ok = ratio <= TARGET_RATIO
-    print(f"target (API / plain <= {TARGET_RATIO}): {'PASS' if ok else 'FAIL'}")
+    print(f"target (API / plain <= {TARGET_RATIO}, wall): {'PASS' if ok else 'FAIL'}")
     if args.profile or not ok:
-        profile_api(args.days)
-
+        diagnose(args.days, epw_gz, plain, api)
 
 if __name__ == "__main__":
     main()

@@ -138,11 +138,13 @@ DESIGN_NOTES = (
     "Thermostat: cooling 23.5 C (the comfort target), heating 15 C (no heating equipment).",
     "ITE: design fan air flow 1e-4 m3/s per W of design input; design power schedule "
     "always 1; CPU loading schedule type limits 'Any Number' (an actuator may exceed 1).",
-    "Sizing: one summer design day (35 C dry bulb, 10 K range, 23.9 C wet bulb, sea level); "
+    "Sizing: one summer design day (35 C dry bulb, 10 K range, 23.9 C wet bulb, site pressure); "
     "zone, system and plant sizing; central cooling design supply air 13.5 C (the lowest "
     "set point) at the terminal maximum flow; DX capacity autosized at 7.5 m3/s; chilled-"
-    "water coils, chiller (sizing factor 0.5: only one of the two chilled-water coils ever "
-    "runs), tower and pumps autosized; fan, terminals and outdoor-air maximum fixed.",
+    "water coils, chiller, tower and pumps autosized (the chiller is sized for both chilled-"
+    "water coils although only the East one runs: with half that size, aggressive control "
+    "overloads it and the coil controller reports severe errors); fan, terminals and "
+    "outdoor-air maximum fixed.",
     "DX coil and chiller performance curves: simple linear dependences normalised to 1 at "
     "the rating points (EIR +1.5 %/K of condenser air/water temperature, -1 %/K of "
     "evaporator temperature), written for this model.",
@@ -260,7 +262,7 @@ def _simulation(m: _Model, start_day: int, days: int, timesteps_per_hour: int):
     m.add("SizingPeriod:DesignDay", "Summer Design Day", month=7, day_of_month=21,
           day_type="SummerDesignDay", maximum_dry_bulb_temperature=35.0,
           daily_dry_bulb_temperature_range=10.0, humidity_condition_type="WetBulb",
-          wetbulb_or_dewpoint_at_maximum_dry_bulb=23.9, barometric_pressure=101325.0,
+          wetbulb_or_dewpoint_at_maximum_dry_bulb=23.9,
           wind_speed=3.0, wind_direction=230.0, solar_model_indicator="ASHRAEClearSky",
           sky_clearness=1.0)
 
@@ -482,8 +484,8 @@ def _zone_controls(m: _Model, zone: str):
           zone_cooling_design_supply_air_temperature=14.0,
           zone_heating_design_supply_air_temperature_input_method="SupplyAirTemperature",
           zone_heating_design_supply_air_temperature=30.0,
-          zone_cooling_design_supply_air_humidity_ratio=0.008,
-          zone_heating_design_supply_air_humidity_ratio=0.008,
+          zone_cooling_design_supply_air_humidity_ratio=0.0085,
+          zone_heating_design_supply_air_humidity_ratio=0.0085,
           zone_heating_sizing_factor=1.0, zone_cooling_sizing_factor=1.0,
           cooling_design_air_flow_method="DesignDay", heating_design_air_flow_method="DesignDay")
 
@@ -645,7 +647,7 @@ def _air_loop(m: _Model, zone: str):
           central_heating_design_supply_air_temperature=30.0,
           type_of_zone_sum_to_use="NonCoincident", field_100_outdoor_air_in_cooling="No",
           field_100_outdoor_air_in_heating="No",
-          central_cooling_design_supply_air_humidity_ratio=0.0075,
+          central_cooling_design_supply_air_humidity_ratio=0.008,
           central_heating_design_supply_air_humidity_ratio=0.008,
           cooling_supply_air_flow_rate_method="DesignDay",
           heating_supply_air_flow_rate_method="DesignDay",
@@ -764,7 +766,7 @@ def _chilled_water_plant(m: _Model):
           condenser_outlet_node_name="Chiller Cond Outlet Node", condenser_type="WaterCooled",
           fraction_of_compressor_electric_consumption_rejected_by_condenser=1.0,
           leaving_chilled_water_lower_temperature_limit=2.0, chiller_flow_mode="NotModulated",
-          sizing_factor=0.5, end_use_subcategory="Chiller")
+          sizing_factor=1.0, end_use_subcategory="Chiller")
     chiller = _branch(m, "CW Chiller Branch", [("Chiller:Electric:EIR", "Chiller",
                                                 "Chiller CW Inlet Node",
                                                 "Chiller CW Outlet Node")])

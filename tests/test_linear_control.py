@@ -318,7 +318,7 @@ def test_data_center_heat_gain_is_estimated(estimator):
     told = lambda dist: dist - np.array([0.0, 0.0, 0.1, 0.1])
     est.initialize(obs, info["previous_action"], told(info["disturbance"]))
     u = np.array(m.u0)
-    for _ in range(24):                                   # six hours, constant action
+    for _ in range(96):                                   # a day: the mass is slow
         d = info["disturbance"]
         obs, _, _, _, info = env.step(u)
         x_hat, load_hat = est.update(obs, info["previous_action"], told(d))

@@ -1,0 +1,915 @@
+"""Linear model predictive control: a cvxpy QP built once, solved by OSQP with warm start.
+
+Every step, with the prediction model ``x⁺ = A x + B u + w_k`` and outputs
+``y_k = C x_{k+s} + D u_k + v_k`` (``s = 0`` for sensors that report interval averages and for
+ARX models, ``s = 1`` for instantaneous sensors read at the end of the step), the controller
+solves over the horizon ``k = 0..N-1`` (``N = horizon``, default 24 steps) ::
+
+    min   Σ_k  energy_weight · P_k / 1 kW                       (economic objective)
+             + comfort_weight · Σ_c (y_c,k - target_c)²         (comfort tracking)
+             + slack_weight · Σ_c s_c,k + slack_weight_sq · Σ_c s_c,k²
+             + move_weight · Σ_j (Δu_j,k / Δmax_j)²  + input_weight · Σ_j ((u_j,k - u_ref,j) / range_j)²
+    s.t.  low ≤ u_k ≤ high,  |u_k - u_{k-1}| ≤ Δmax  (u_{-1} = info["previous_action"])
+          lo_c + margin - s_c,k ≤ y_c,k ≤ hi_c - margin + s_c,k,   s ≥ 0
+
+``P_k`` is the sum of the plant's power observations (``P_ite + P_hvac`` on the data center,
+``P_fan + P_chw`` on the single zone) through the same linear model: the economic objective is
+the energy of a linearised power model. ``objective="tracking"`` replaces the first two lines by
+``(y_t - r)ᵀ Q (y_t - r) + (u - u_ref)ᵀ R (u - u_ref)`` on the outputs ``track`` (the quadratic
+regulator whose unconstrained long-horizon solution is the discrete LQR).
+
+Defaults and why:
+
+- ``energy_weight`` 0.01 per kW per step and ``comfort_weight`` 0.5 per K² (°F² on the single
+  zone) per step: the paper's reward, ``exp(-½ (T - T*)²) - 1e-5 P``, expanded near the target.
+  On the data center most of the saving does not cost comfort: IT power falls with the inlet
+  temperature, so the MPC trades a colder supply against less flow at an unchanged zone
+  temperature.
+- comfort band: the spec's, tightened by ``comfort_margin`` (0.5 K) as a soft constraint with
+  an L1 (100 per K per step) and a quadratic (1000 per K² per step) slack penalty, large
+  against any energy saving (1 K outside costs as much as 10 MW·step), so the band is held
+  whenever it can be and the QP is feasible whenever the inputs are.
+- ``move_weight`` 0.01 per (Δu/Δmax)²: a small price on moves that makes the economic optimum
+  unique (the energy term is linear) and the plan smooth.
+- variables are deviations from the operating point scaled by the typical state deviation
+  (1 K, 1 °F, 0.001 lb/lb; data standard deviations for ARX) and by each input's range, so
+  OSQP sees a well-conditioned problem.
+
+Model sources (``model_source``):
+
+- ``"linearization"`` (default): the plant's :class:`~plants.spec.PlantModel` with its
+  unmeasured loads as constant states (:func:`~controllers.estimators.augment_with_loads`),
+  linearised by :func:`~controllers.linearize.linearize` (exact zero-order hold; interval
+  averages where the sensors report them, ``averaged=True`` on the data center) at the nominal
+  point, at ``operating_point``, or, with ``operating_point="current"``, again every step at
+  the estimate, the previous action and the current disturbance. The state and the loads come
+  from the reduced-order observer or the Kalman filter (``estimator``,
+  :mod:`controllers.estimators`); the loads are held constant over the horizon, the measured
+  disturbances (weather, IT schedule) follow ``info["forecast"]``.
+- ``"arx"``: a linear ARX model (:mod:`controllers.arx`) of the comfort and power observations,
+  needing no plant model (``needs_model`` is False, so it runs on ``datacenter-eplus``). Its
+  state is the measured history; a bias, the low-passed one-step prediction error
+  (``bias_gain``), is held over the horizon for offset-free tracking. The model comes from
+  ``identification_data`` (a rollout trajectory DataFrame, e.g. of
+  :func:`toolkit.calibration.random_safe_actions` played by
+  :class:`~toolkit.calibration.ReplayController`, or an :class:`~controllers.arx.ARXModel`);
+  without it the controller identifies online: for the first ``warmup_steps`` it plays a random
+  walk within the bounds and rate limits (``excitation`` × the rate limit per step), then fits
+  the ARX model on what it saw and switches to MPC. The QP is built at reset either way (the
+  model matrices are parameters when they are not known yet).
+
+Bad input. The QP is always feasible (soft comfort, and the previous action satisfies the
+input constraints), so an unreachable comfort band gives the *slack solution*: the plan that
+violates the band least. A step whose plan predicts leaving the true band by more than
+``slack_tolerance`` counts as a fallback (``"slack"``). When OSQP does not return a solution
+(status other than optimal / optimal_inaccurate, or a solver error) the controller plays the
+last solved plan shifted by the steps since it was solved (``"plan"``), or holds the previous
+action when it has none (``"hold"``), warns with the solver status and counts it. The counts are
+in :attr:`LinearMPCController.fallbacks`, the last status in ``last_status``, and every step's
+status, fallback, largest slack and solve time in ``log``. An uncontrollable linearisation is
+an error at ``reset`` (naming the modes), as an unobservable one is (by the estimator).
+"""
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+
+from .arx import ARXModel, arx_from_trajectory, default_arx_outputs, fit_arx
+from .base import BaseController
+from .estimators import (augment_with_loads, default_loads, make_estimator,
+                         observation_timing, typical_scale)
+from .linearize import controllability, linearize, sensor_outputs
+
+__all__ = ["LinearMPCController", "MPCProblem", "build_mpc_problem", "SOLVED"]
+
+#: cvxpy statuses whose solution is used.
+SOLVED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+
+#: OSQP settings unless ``solver_options`` overrides them: tolerances well below the 0.01 K
+#: and 0.01 kg/s that matter, and enough iterations for the first (cold) solve.
+DEFAULT_SOLVER_OPTIONS = {"eps_abs": 1e-4, "eps_rel": 1e-4, "max_iter": 20000,
+                          "polish": False}
+
+
+# ------------------------------------------------------------------------ the QP
+
+
+@dataclass
+class MPCProblem:
+    """The parametrised QP of one controller (built once by :func:`build_mpc_problem`).
+
+    Attributes
+    ----------
+    problem : cvxpy.Problem
+        DPP-compliant: ``problem.is_dpp()`` is True, so each solve only maps new parameter
+        values into OSQP's data.
+    params : dict of str to cvxpy.Parameter
+        ``x_init`` (nx), ``W`` (nx, N) state forcing, ``V`` (ny, N) output offsets, ``u_prev``
+        (nu), ``u_lo``/``u_hi`` (nu, N) bounds, ``u_ref`` (nu); with ``varying`` also ``A``,
+        ``B``, ``C``, ``D``. All in scaled deviation units (module docstring).
+    X, U, S : cvxpy.Variable
+        States (nx, N+1), inputs (nu, N), comfort slacks (nc, N) (None without a band).
+    Y : cvxpy.Expression
+        Outputs (ny, N) in their own units.
+    """
+
+    problem: cp.Problem
+    params: dict
+    X: cp.Variable
+    U: cp.Variable
+    S: cp.Variable | None
+    Y: cp.Expression
+
+
+def build_mpc_problem(nx, nu, ny, horizon, *, end_of_step, matrices=None, u_bounds=None,
+                      u_ref=None, comfort_rows=(), band=None, comfort_target=None, power_rows=(),
+                      track_rows=(), track_target=None, objective="economic",
+                      energy_weight=0.0, comfort_weight=0.0, slack_weight=0.0,
+                      slack_weight_sq=0.0, move_weight=0.0, input_weight=0.0, Q=None, R=None,
+                      max_move=None) -> MPCProblem:
+    """The MPC QP over ``horizon`` steps in scaled deviation variables.
+
+    Parameters
+    ----------
+    nx, nu, ny : int
+        Sizes of the (scaled) state, input and modelled outputs.
+    horizon : int
+        Steps ``N``.
+    end_of_step : bool
+        Outputs read the state at the end of each step (``x_{k+1}``) instead of its start.
+    matrices : tuple of numpy.ndarray, optional
+        Fixed scaled ``(A, B, C, D)``; None makes them parameters (relinearised every step),
+        and the input bounds and reference with them.
+    u_bounds : (numpy.ndarray, numpy.ndarray), optional
+        With ``matrices``: the scaled input bounds (nu each).
+    u_ref : numpy.ndarray, optional
+        With ``matrices``: the scaled reference input of ``input_weight`` and ``R``.
+    comfort_rows : sequence of int
+        Outputs with a soft band.
+    band : (numpy.ndarray, numpy.ndarray), optional
+        Lower and upper soft limits of those outputs (margin applied), output units.
+    comfort_target : numpy.ndarray, optional
+        Targets of the comfort outputs (economic objective), output units.
+    power_rows : sequence of int
+        Outputs that are electric powers in W; their sum is priced.
+    track_rows, track_target : sequence of int, numpy.ndarray
+        Tracked outputs and targets (tracking objective).
+    objective : {"economic", "tracking"}
+        See the module docstring.
+    energy_weight : float
+        Per kW of total power per step.
+    comfort_weight : float
+        Per (output unit)² of comfort tracking error per step.
+    slack_weight, slack_weight_sq : float
+        Per output unit and per (output unit)² of comfort slack per step.
+    move_weight : float
+        Per squared move relative to ``max_move``.
+    input_weight : float
+        Per squared scaled input deviation from ``u_ref``.
+    Q, R : numpy.ndarray, optional
+        Tracking weights on the tracked outputs (1/output unit²) and on the scaled inputs.
+    max_move : numpy.ndarray
+        Scaled rate limit per input (``inf`` for none).
+
+    Returns
+    -------
+    MPCProblem
+    """
+    N = int(horizon)
+    X = cp.Variable((nx, N + 1), name="x")
+    U = cp.Variable((nu, N), name="u")
+    # Few, vectorised parameters and atoms: cvxpy's per-solve cost grows with both.
+    p = {"x_init": cp.Parameter(nx, name="x_init"),
+         "W": cp.Parameter((nx, N), name="w"),
+         "V": cp.Parameter((ny, N), name="v"),
+         "u_prev": cp.Parameter(nu, name="u_prev")}
+    if matrices is None:
+        p.update(A=cp.Parameter((nx, nx), name="A"), B=cp.Parameter((nx, nu), name="B"),
+                 C=cp.Parameter((ny, nx), name="C"), D=cp.Parameter((ny, nu), name="D"),
+                 u_lo=cp.Parameter((nu, N), name="u_lo"),
+                 u_hi=cp.Parameter((nu, N), name="u_hi"),
+                 u_ref=cp.Parameter((nu, N), name="u_ref"))
+        A, B, C, D = p["A"], p["B"], p["C"], p["D"]
+        U_lo, U_hi, U_ref = p["u_lo"], p["u_hi"], p["u_ref"]
+    else:
+        A, B, C, D = matrices
+        U_lo, U_hi, U_ref = (np.tile(np.asarray(v, float)[:, None], (1, N))
+                             for v in (*u_bounds, u_ref))
+    Xy = X[:, 1:] if end_of_step else X[:, :-1]
+    Y = C @ Xy + D @ U + p["V"]
+    cons = [X[:, 0] == p["x_init"], X[:, 1:] == A @ X[:, :-1] + B @ U + p["W"],
+            U >= U_lo, U <= U_hi]
+    max_move = np.full(nu, np.inf) if max_move is None else np.asarray(max_move, float)
+    limited = np.flatnonzero(np.isfinite(max_move))
+    move_scale = np.where(np.isfinite(max_move), max_move, 1.0)
+    dU0 = U[:, 0] - p["u_prev"]
+    dU = U[:, 1:] - U[:, :-1]
+    if limited.size:
+        lim = max_move[limited]
+        cons += [cp.abs(dU0[limited]) <= lim]
+        if N > 1:
+            cons += [cp.abs(dU[limited, :]) <= np.tile(lim[:, None], (1, N - 1))]
+    cost = 0
+    if move_weight:
+        cost += move_weight * cp.sum_squares(cp.multiply(1.0 / move_scale, dU0))
+        if N > 1:
+            cost += move_weight * cp.sum_squares(
+                cp.multiply(np.tile(1.0 / move_scale[:, None], (1, N - 1)), dU))
+    U_dev = U - U_ref
+    if input_weight:
+        cost += input_weight * cp.sum_squares(U_dev)
+    S = None
+    if len(comfort_rows):
+        rows = list(comfort_rows)
+        nc = len(rows)
+        S = cp.Variable((nc, N), nonneg=True, name="slack")
+        lo, hi = (np.tile(np.asarray(b, float)[:, None], (1, N)) for b in band)
+        cons += [Y[rows, :] >= lo - S, Y[rows, :] <= hi + S]
+        cost += slack_weight * cp.sum(S) + slack_weight_sq * cp.sum_squares(S)
+    if objective == "economic":
+        if len(power_rows) and energy_weight:
+            cost += energy_weight / 1000.0 * cp.sum(Y[list(power_rows), :])
+        if len(comfort_rows) and comfort_weight:
+            ref = np.tile(np.asarray(comfort_target, float)[:, None], (1, N))
+            cost += comfort_weight * cp.sum_squares(Y[list(comfort_rows), :] - ref)
+    elif objective == "tracking":
+        ref = np.tile(np.asarray(track_target, float)[:, None], (1, N))
+        cost += cp.sum_squares(np.linalg.cholesky(Q).T @ (Y[list(track_rows), :] - ref))
+        cost += cp.sum_squares(np.linalg.cholesky(R).T @ U_dev)
+    else:
+        raise ValueError(f"objective must be 'economic' or 'tracking', got {objective!r}")
+    problem = cp.Problem(cp.Minimize(cost), cons)
+    return MPCProblem(problem=problem, params=p, X=X, U=U, S=S, Y=Y)
+
+
+# ------------------------------------------------------------------ model sources
+
+
+class _LinearizationSource:
+    """The plant model with its loads, linearised; state and loads from an estimator."""
+
+    varying_default = False
+
+    def __init__(self, ctrl, spec, model):
+        self.ctrl, self.spec, self.model = ctrl, spec, model
+        self.timing = observation_timing(spec)
+        self.end_of_step = self.timing == "end"
+        self.loads = default_loads(spec, model)
+        self.aug = augment_with_loads(model, self.loads)
+        self.nx = model.nx
+        self.outputs = tuple(model.output_names)
+        self.state_scale = typical_scale(model.state_units)
+        self.current = isinstance(ctrl.operating_point, str)
+        if self.current and ctrl.operating_point != "current":
+            raise ValueError(f"controller {ctrl.name!r}: operating_point must be None, "
+                             f"'current', a dict or (x, u, d); got {ctrl.operating_point!r}")
+        self.varying = self.current
+        x0, u0, d0 = self._operating_point()
+        self._linearize(x0, np.asarray(self.loads.nominal, float), u0, d0)
+        self._check_controllable()
+        self.estimator = self._build_estimator()
+        self.x_hat, self.ell = x0.copy(), self.ell0.copy()
+        self.ready = True
+
+    def _operating_point(self):
+        m, op, ctrl = self.model, self.ctrl.operating_point, self.ctrl
+        if op is None or self.current:
+            x, u, d = m.x0, m.u0, m.d0
+        elif isinstance(op, dict):
+            unknown = sorted(set(op) - {"x", "u", "d"})
+            if unknown:
+                raise ValueError(f"controller {ctrl.name!r}: operating_point keys are 'x', "
+                                 f"'u', 'd'; got {unknown}")
+            x, u, d = op.get("x", m.x0), op.get("u", m.u0), op.get("d", m.d0)
+        else:
+            x, u, d = op
+        return (ctrl._vector_option(x, m.nx, "operating_point x"),
+                ctrl._vector_option(u, m.nu, "operating_point u"),
+                ctrl._vector_option(d, m.nd, "operating_point d"))
+
+    def _linearize(self, x0, ell0, u0, d0):
+        nx = self.nx
+        lin = linearize(self.aug, np.concatenate([x0, ell0]), u0, d0,
+                        self.spec.control_interval, averaged=self.timing == "average")
+        self.lin = lin
+        self.x0, self.ell0, self.u0, self.d0 = x0, ell0, u0, d0
+        self.A, self.B = lin.A[:nx, :nx], lin.B[:nx]
+        self.E, self.G, self.offset = lin.E[:nx], lin.A[:nx, nx:], lin.offset[:nx]
+        self.C, self.Cl = lin.C[:, :nx], lin.C[:, nx:]
+        self.D, self.F, self.y0 = lin.D, lin.F, lin.y0
+
+    def _check_controllable(self):
+        ctrl = self.ctrl
+        report = controllability((self.A, self.B), state_scale=self.state_scale,
+                                 input_scale=self.spec.high - self.spec.low)
+        self.controllability = report
+        if not report.full:
+            raise ValueError(f"controller {ctrl.name!r}: the linearisation of plant "
+                             f"{self.spec.name!r} is {report.describe()} (states "
+                             f"{list(self.model.state_names)})")
+
+    def _build_estimator(self):
+        ctrl, model = self.ctrl, self.model
+        options = dict(ctrl.estimator_options or {})
+        if ctrl.estimator is None:
+            missing = [model.state_names[i] for i in range(model.nx)
+                       if i not in model.measured_states]
+            if missing:
+                raise ValueError(f"controller {ctrl.name!r}: estimator=None needs every state "
+                                 f"measured; plant {self.spec.name!r} does not measure "
+                                 f"{missing}")
+            if options:
+                raise ValueError(f"controller {ctrl.name!r}: estimator_options given without "
+                                 "an estimator")
+            self._sensors = sensor_outputs(model)
+            return None
+        est = make_estimator(ctrl.estimator, **options)
+        est.reset(self.spec, model, loads=self.loads, timing=self.timing)
+        return est
+
+    def update(self, obs, u_prev, d_prev, d_now):
+        """Fold in the observation of the step just taken (``d_prev`` its disturbance, None
+        before the first step); relinearise at the estimate when ``"current"``."""
+        est = self.estimator
+        if est is None:
+            self.x_hat = self.x0.copy() if not self.current else self.x_hat.copy()
+            self.x_hat[list(self.model.measured_states)] = obs[list(self._sensors)]
+        elif d_prev is None:
+            self.x_hat, self.ell = est.initialize(obs, u_prev, d_now)
+        else:
+            self.x_hat, self.ell = est.update(obs, u_prev, d_prev)
+        if self.current:
+            self._linearize(self.x_hat, self.ell, u_prev, d_now)
+
+    def state(self):
+        return self.x_hat - self.x0
+
+    def forcing(self, d_forecast):
+        """State forcing ``w_k`` (N, nx) and output offsets ``v_k`` (N, ny), physical units."""
+        dd = d_forecast - self.d0
+        dl = self.ell - self.ell0
+        W = self.offset + dd @ self.E.T + self.G @ dl
+        V = self.y0 + dd @ self.F.T + self.Cl @ dl
+        return W, V
+
+    def matrices(self):
+        return self.A, self.B, self.C, self.D
+
+    def estimates(self):
+        return {"x_hat": self.x_hat.copy(), "load_hat": self.ell.copy()}
+
+
+class _ARXSource:
+    """An ARX model in state-space form; state from the measured history, plus a bias."""
+
+    varying = False
+
+    def __init__(self, ctrl, spec, arx: ARXModel | None):
+        self.ctrl, self.spec = ctrl, spec
+        self.end_of_step = False                 # y_k depends on u_k: the averaged form
+        self.ready = False
+        self.outputs = (tuple(ctrl.arx_outputs) if ctrl.arx_outputs is not None
+                        else (arx.output_names if arx is not None and arx.output_names
+                              else default_arx_outputs(spec)))
+        self._obs_idx = [spec.obs_index(n) for n in self.outputs]
+        self.bias = np.zeros(len(self.outputs))
+        self._history = None
+        self._pred = None
+        if arx is not None:
+            self.set_model(arx)
+
+    def set_model(self, arx: ARXModel):
+        name = self.ctrl.name
+        if tuple(arx.output_names) and tuple(arx.output_names) != self.outputs:
+            raise ValueError(f"controller {name!r}: the ARX model's outputs "
+                             f"{list(arx.output_names)} differ from {list(self.outputs)}")
+        if arx.nu != self.spec.n_act or arx.ny != len(self.outputs):
+            raise ValueError(f"controller {name!r}: the ARX model has {arx.ny} outputs and "
+                             f"{arx.nu} inputs; expected {len(self.outputs)} and "
+                             f"{self.spec.n_act} (plant {self.spec.name!r})")
+        self.arx = arx
+        self.ss = ss = arx.to_state_space()
+        self.nx = ss.A.shape[0]
+        self.u0, self.d0, self.x0 = ss.u0, ss.d0, ss.x0
+        # Typical magnitudes of the stacked history: the data's standard deviations.
+        self.state_scale = np.concatenate([np.tile(arx.y_std, arx.na),
+                                           np.tile(arx.u_std, arx.nb - 1),
+                                           np.tile(arx.d_std, max(arx.nd_lags - 1, 0))])
+        self._d_idx = (None if arx.disturbance_index is None
+                       else list(arx.disturbance_index))
+        self.ready = True
+
+    def _d(self, d):
+        d = np.asarray(d, float)
+        return d if self._d_idx is None else d[..., self._d_idx]
+
+    def seed_history(self, y, u, d):
+        """Start the history from logged rows ``(T, ·)``, oldest first (observations in
+        output order, absolute actions, full disturbance vectors)."""
+        arx = self.arx
+        self._history = {"y": list(np.asarray(y, float)[::-1][:arx.na]),
+                         "u": list(np.asarray(u, float)[::-1][:arx.nb - 1]),
+                         "d": list(np.asarray(d, float)[::-1][:max(arx.nd_lags - 1, 0)])}
+
+    def update(self, obs, u_prev, d_prev, d_now):
+        """Push ``y_{k-1}`` (this observation), ``u_{k-1}`` and ``d_{k-1}``."""
+        y = np.asarray(obs, float)[self._obs_idx]
+        if self._history is None:
+            # No step yet: the first observation and the nominal action stand for the past.
+            a = self.arx
+            self.seed_history([y] * a.na, [u_prev] * a.nb, [d_now] * max(a.nd_lags, 1))
+            return
+        if self._pred is not None:
+            self.bias += self.ctrl.bias_gain * ((y - self._pred) - self.bias)
+        a, h = self.arx, self._history
+        h["y"] = ([y] + h["y"])[:a.na]
+        h["u"] = ([u_prev] + h["u"])[:a.nb - 1]
+        h["d"] = ([d_prev] + h["d"])[:max(a.nd_lags - 1, 0)]
+
+    def xi(self):
+        """The state ``ξ_k`` from the history (absolute)."""
+        h = self._history
+        parts = h["y"] + h["u"] + [self._d(v) for v in h["d"]]
+        return np.concatenate(parts)
+
+    def state(self):
+        return self.xi() - self.x0
+
+    def forcing(self, d_forecast):
+        dd = self._d(d_forecast) - self.d0
+        W = self.ss.offset + dd @ self.ss.E.T
+        V = self.ss.y0 + dd @ self.ss.F.T + self.bias
+        return W, V
+
+    def remember_prediction(self, u, d_now):
+        """One-step prediction (without bias) of the coming observation, for the bias."""
+        self._pred = self.ss.output(self.xi(), u, self._d(d_now))
+
+    def matrices(self):
+        return self.ss.A, self.ss.B, self.ss.C, self.ss.D
+
+    def estimates(self):
+        return {"bias": self.bias.copy()}
+
+
+def _orders(ctrl):
+    orders = ctrl.arx_orders
+    try:
+        na, nb, nl = (int(v) for v in orders)
+    except (TypeError, ValueError):
+        raise ValueError(f"controller {ctrl.name!r}: arx_orders must be (na, nb, nd_lags), "
+                         f"got {orders!r}") from None
+    if na < 1 or nb < 1 or nl < 0:
+        raise ValueError(f"controller {ctrl.name!r}: arx_orders need na >= 1, nb >= 1, "
+                         f"nd_lags >= 0; got {orders!r}")
+    return na, nb, nl
+
+
+# ------------------------------------------------------------------- controller
+
+
+class LinearMPCController(BaseController):
+    """Linear MPC with a soft comfort band, an economic objective and disturbance forecasts.
+
+    Parameters
+    ----------
+    horizon : int, optional
+        Prediction and control horizon, steps (default 24: 6 h on the data center, 24 min on
+        the single zone).
+    model_source : {"linearization", "arx"}, optional
+        Where the prediction model comes from (module docstring).
+    operating_point : None, "current", mapping or tuple, optional
+        Linearisation point: the model's nominal point (None, default), ``"current"`` (every
+        step at the estimate, previous action and disturbance), or ``{"x", "u", "d"}`` /
+        ``(x, u, d)`` in model units.
+    estimator : {"observer", "kalman", None}, optional
+        State and load estimator for the linearisation (default the reduced-order observer;
+        None needs every state measured). Not used with ``"arx"``.
+    estimator_options : dict, optional
+        Options of the estimator (:mod:`controllers.estimators`).
+    identification_data : pandas.DataFrame or ARXModel, optional
+        ARX source: a rollout trajectory to fit on (:func:`~controllers.arx.arx_from_trajectory`)
+        or a fitted model. None: identify online over ``warmup_steps``.
+    arx_orders : tuple of int, optional
+        ``(na, nb, nd_lags)`` of the fit (default ``(2, 2, 1)``).
+    arx_outputs : sequence of str, optional
+        Modelled observations; default the comfort temperatures and the power observations.
+    arx_disturbances : sequence of int, optional
+        Online identification only: entries of the disturbance vector to use (default all).
+    warmup_steps : int, optional
+        Online identification: steps of excitation before the fit; default ten times the
+        number of coefficients per output.
+    excitation : float, optional
+        Online identification: the random walk's largest move per step as a fraction of the
+        rate limit (default 0.5).
+    bias_gain : float, optional
+        ARX source: gain of the low-pass filter on the one-step prediction error, per step in
+        (0, 1] (default 0.3).
+    objective : {"economic", "tracking"}, optional
+        Cost (module docstring); default ``"economic"``.
+    energy_weight : float, optional
+        Per kW of total power per step (default 0.01).
+    comfort_weight : float, optional
+        Per squared comfort-target deviation per step, 1/(temperature unit)² (default 0.5).
+    slack_weight, slack_weight_sq : float, optional
+        Comfort slack penalties per unit and per unit² per step (defaults 100 and 1000).
+    move_weight : float, optional
+        Per squared move relative to the rate limit (default 0.01).
+    input_weight : float, optional
+        Per squared input deviation from the operating point relative to its range
+        (default 0).
+    comfort_band : mapping, optional
+        ``{observation: (low, high)}`` replacing the spec's band (output units).
+    comfort_margin : float, optional
+        Tightening of the soft band on each side, output units (default 0.5).
+    slack_tolerance : float, optional
+        Predicted excursion beyond the true band above which a step counts as a slack
+        fallback, output units (default 0.01).
+    target : mapping or sequence, optional
+        Comfort (or tracked) targets; default the spec's comfort target.
+    track : sequence of str, optional
+        Tracked outputs for ``objective="tracking"``; default the comfort temperatures.
+    Q, R : array_like, optional
+        Tracking weights: on the tracked outputs (1/unit²) and on the inputs (1/input unit²);
+        defaults ``comfort_weight`` and Bryson's rule with a quarter of each input's range.
+    solver_options : dict, optional
+        OSQP settings passed to ``problem.solve`` (default :data:`DEFAULT_SOLVER_OPTIONS`).
+    warm_start : bool, optional
+        Warm-start OSQP from the previous solution (default True).
+
+    Attributes
+    ----------
+    mpc : MPCProblem
+        The QP (after ``reset``); ``mpc.problem.is_dpp()`` is True.
+    fallbacks : int
+        Steps that did not play a comfort-feasible solved plan (see the module docstring).
+    fallback_counts : dict
+        The same by kind: ``"slack"``, ``"plan"``, ``"hold"``.
+    last_status : str
+        Solver status of the last step (``"warmup"`` while identifying online).
+    log : list of dict
+        Per step: ``step``, ``status``, ``fallback`` (None or the kind), ``slack`` (largest
+        predicted excursion beyond the true band, output units), ``solve_ms``, ``cost`` and
+        the estimates (``x_hat``, ``load_hat``; ARX: ``bias``).
+    plan : numpy.ndarray
+        The last solved input plan (N, nu), action units.
+    controllability : RankReport
+        Linearisation source: the rank test run at reset.
+    arx : ARXModel
+        ARX source: the model in use (after identification).
+    """
+
+    name = "linear-mpc"
+    OPTIONS = {"horizon": 24, "model_source": "linearization", "operating_point": None,
+               "estimator": "observer", "estimator_options": None,
+               "identification_data": None, "arx_orders": (2, 2, 1), "arx_outputs": None,
+               "arx_disturbances": None, "warmup_steps": None, "excitation": 0.5,
+               "bias_gain": 0.3, "objective": "economic", "energy_weight": 0.01,
+               "comfort_weight": 0.5, "slack_weight": 100.0, "slack_weight_sq": 1000.0,
+               "move_weight": 0.01, "input_weight": 0.0, "comfort_band": None,
+               "comfort_margin": 0.5, "slack_tolerance": 0.01, "target": None,
+               "track": None, "Q": None, "R": None, "solver_options": None,
+               "warm_start": True}
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        if self.model_source not in ("linearization", "arx"):
+            raise ValueError(f"controller {self.name!r}: model_source must be "
+                             f"'linearization' or 'arx', got {self.model_source!r}")
+        if self.model_source == "arx" and ("estimator" in options or "operating_point"
+                                           in options or "estimator_options" in options):
+            raise ValueError(f"controller {self.name!r}: estimator and operating_point "
+                             "apply to model_source='linearization' only")
+        if int(self.horizon) != self.horizon or self.horizon < 1:
+            raise ValueError(f"controller {self.name!r}: horizon must be a positive integer, "
+                             f"got {self.horizon!r}")
+        self.horizon = int(self.horizon)
+        self.forecast_steps = self.horizon
+        # Only the linearisation needs the plant's equations (EnergyPlus has none).
+        self.needs_model = self.model_source == "linearization"
+        self.fallbacks = 0
+        self.last_status = None
+        self.log = []
+
+    # ------------------------------------------------------------------- set-up
+    def reset(self, spec, model=None, seed=None):
+        super().reset(spec, model, seed)
+        self._check_weights()
+        self._input_scale = spec.high - spec.low
+        if self.model_source == "linearization":
+            self.source = _LinearizationSource(self, spec, model)
+            self.controllability = self.source.controllability
+        else:
+            self.source = _ARXSource(self, spec, self._identified(spec))
+        self._setup_outputs(spec)
+        self.fallbacks = 0
+        self.fallback_counts = {"slack": 0, "plan": 0, "hold": 0}
+        self.last_status = None
+        self.log = []
+        self.plan = None
+        self._plan_age = 0
+        self._k = 0
+        self._warned_slack = False
+        self._d_prev = None
+        self._warmup_data = {"y": [], "u": [], "d": []}
+        # Online identification builds the QP once, when the warm-up ends.
+        self.mpc = self._build() if self.source.ready else None
+        self.arx = getattr(self.source, "arx", None)
+
+    def _check_weights(self):
+        for key in ("energy_weight", "comfort_weight", "slack_weight", "slack_weight_sq",
+                    "move_weight", "input_weight", "comfort_margin", "slack_tolerance",
+                    "excitation"):
+            v = getattr(self, key)
+            if not (np.isscalar(v) and np.isfinite(v) and v >= 0):
+                raise ValueError(f"controller {self.name!r}: {key} must be a non-negative "
+                                 f"number, got {v!r}")
+        if not 0 < float(self.bias_gain) <= 1:
+            raise ValueError(f"controller {self.name!r}: bias_gain must be in (0, 1], got "
+                             f"{self.bias_gain!r}")
+        if self.objective not in ("economic", "tracking"):
+            raise ValueError(f"controller {self.name!r}: objective must be 'economic' or "
+                             f"'tracking', got {self.objective!r}")
+        if self.warmup_steps is not None and (int(self.warmup_steps) != self.warmup_steps
+                                              or self.warmup_steps < 1):
+            raise ValueError(f"controller {self.name!r}: warmup_steps must be a positive "
+                             f"integer, got {self.warmup_steps!r}")
+
+    def _identified(self, spec):
+        data = self.identification_data
+        if data is None:
+            return None
+        if isinstance(data, ARXModel):
+            return data
+        na, nb, nl = _orders(self)
+        return arx_from_trajectory(data, spec, self.arx_outputs, na, nb, nl)
+
+    def _setup_outputs(self, spec):
+        """Comfort, power and tracked rows of the modelled outputs, targets and band."""
+        outputs = self.source.outputs
+        band = dict(spec.comfort_band) if self.comfort_band is None else dict(self.comfort_band)
+        unknown = [n for n in band if n not in outputs]
+        if unknown:
+            raise ValueError(f"controller {self.name!r}: comfort outputs {unknown} are not "
+                             f"modelled; the model has {list(outputs)}")
+        self._comfort = list(band)
+        self._comfort_rows = [outputs.index(n) for n in band]
+        true_lo = np.array([band[n][0] for n in band], float)
+        true_hi = np.array([band[n][1] for n in band], float)
+        if np.any(true_lo > true_hi):
+            raise ValueError(f"controller {self.name!r}: comfort band {band} has low > high")
+        # A margin wider than half the band shrinks it to its middle.
+        half = 0.5 * (true_hi - true_lo)
+        margin = np.minimum(self.comfort_margin, half)
+        self._band = (true_lo + margin, true_hi - margin)
+        self._true_band = (true_lo, true_hi)
+        self._power_rows = [outputs.index(n) for n in spec.power_observations if n in outputs]
+        if (self.objective == "economic" and self.energy_weight
+                and len(self._power_rows) != len(spec.power_observations)):
+            missing = [n for n in spec.power_observations if n not in outputs]
+            raise ValueError(f"controller {self.name!r}: the energy objective needs the power "
+                             f"observations {missing}, which the model lacks")
+        track = (tuple(self.track) if self.track is not None else tuple(self._comfort))
+        unknown = [n for n in track if n not in outputs]
+        if unknown:
+            raise ValueError(f"controller {self.name!r}: tracked outputs {unknown} are not "
+                             f"modelled; the model has {list(outputs)}")
+        self._track_rows = [outputs.index(n) for n in track]
+        names = track if self.objective == "tracking" else tuple(self._comfort)
+        self._targets = self._target_values(spec, names)
+        # The QP carries only the outputs it uses.
+        used = self._comfort_rows + self._power_rows
+        used += self._track_rows if self.objective == "tracking" else []
+        self._rows = sorted(set(used))
+        local = {r: i for i, r in enumerate(self._rows)}
+        self._local = {key: [local[r] for r in rows] for key, rows in
+                       (("comfort", self._comfort_rows), ("power", self._power_rows),
+                        ("track", self._track_rows if self.objective == "tracking" else []))}
+
+    def _target_values(self, spec, names):
+        target = self.target
+        if target is None or isinstance(target, dict):
+            target = dict(target or {})
+            unknown = sorted(set(target) - set(names))
+            if unknown:
+                raise ValueError(f"controller {self.name!r}: targets {unknown} are neither "
+                                 f"comfort nor tracked outputs {list(names)}")
+            missing = [n for n in names if n not in target and n not in spec.comfort_target]
+            if missing:
+                raise ValueError(f"controller {self.name!r}: no target for {missing}; pass "
+                                 "target=")
+            values = [target.get(n, spec.comfort_target.get(n)) for n in names]
+        else:
+            values = target
+        return self._vector_option(values, len(names), "target")
+
+    def _scaled_matrices(self):
+        """``(A, B, C, D)`` of the source in the scaled deviation variables."""
+        A, B, C, D = self.source.matrices()
+        sx, su = np.asarray(self.source.state_scale, float), self._input_scale
+        C, D = C[self._rows], D[self._rows]
+        return (A * sx[None, :] / sx[:, None], B * su[None, :] / sx[:, None],
+                C * sx[None, :], D * su[None, :])
+
+    def _scaled_inputs(self):
+        """Scaled input bounds and reference for the source's current operating input."""
+        u0, su = self.source.u0, self._input_scale
+        # Input weights pull towards the model's nominal input (ARX: the data's mean).
+        ref = self.model.u0 if self.model_source == "linearization" else u0
+        return ((self.spec.low - u0) / su, (self.spec.high - u0) / su,
+                (np.asarray(ref, float) - u0) / su)
+
+    def _build(self):
+        spec, src = self.spec, self.source
+        nu, su = spec.n_act, self._input_scale
+        Q = R = None
+        if self.objective == "tracking":
+            nt = len(self._track_rows)
+            Q = (np.diag(np.full(nt, max(self.comfort_weight, 1e-12))) if self.Q is None
+                 else _square(self.Q, nt, "Q", self.name))
+            R_phys = (np.diag(1.0 / (0.25 * su) ** 2) if self.R is None
+                      else _square(self.R, nu, "R", self.name))
+            R = su[:, None] * R_phys * su[None, :]          # on the scaled inputs
+        lo, hi, ref = self._scaled_inputs()
+        mpc = build_mpc_problem(
+            src.nx, nu, len(self._rows), self.horizon, end_of_step=src.end_of_step,
+            matrices=None if src.varying else self._scaled_matrices(),
+            u_bounds=(lo, hi), u_ref=ref,
+            comfort_rows=self._local["comfort"], band=self._band,
+            comfort_target=self._targets if self.objective == "economic" else None,
+            power_rows=self._local["power"], track_rows=self._local["track"],
+            track_target=self._targets if self.objective == "tracking" else None,
+            objective=self.objective, energy_weight=self.energy_weight,
+            comfort_weight=self.comfort_weight, slack_weight=self.slack_weight,
+            slack_weight_sq=self.slack_weight_sq, move_weight=self.move_weight,
+            input_weight=self.input_weight, Q=Q, R=R, max_move=spec.max_change / su)
+        if not mpc.problem.is_dpp():
+            raise RuntimeError(f"controller {self.name!r}: the MPC problem is not DPP")
+        return mpc
+
+    # ---------------------------------------------------------------- each step
+    def act(self, obs, info):
+        spec = self.spec
+        obs = np.asarray(obs, dtype=float)
+        prev = np.asarray(info.get("previous_action", spec.nominal_action), float)
+        d = np.asarray(info["disturbance"], float)
+        step, d_prev = self._k, self._d_prev
+        self._k += 1
+        self._d_prev = d
+        if not self.source.ready and not self._collect(obs, prev, d_prev):
+            return self._excite(prev, step)
+        self.source.update(obs, prev, d_prev, d)
+        self._set_parameters(prev, self._forecast(info, d))
+        t0 = time.perf_counter()
+        status = self._solve()
+        solve_ms = (time.perf_counter() - t0) * 1e3
+        action, fallback, slack = self._decide(status, prev, step)
+        if isinstance(self.source, _ARXSource):
+            self.source.remember_prediction(action, d)
+        self.last_status = status
+        stats = self.mpc.problem.solver_stats if status in SOLVED else None
+        entry = {"step": step, "status": status, "fallback": fallback, "slack": slack,
+                 "solve_ms": solve_ms,
+                 "osqp_ms": 1e3 * stats.solve_time if stats and stats.solve_time else
+                 float("nan"),
+                 "iterations": stats.num_iters if stats else None,
+                 "cost": self.mpc.problem.value if status in SOLVED else float("nan")}
+        entry.update(self.source.estimates())
+        self.log.append(entry)
+        return action
+
+    def _forecast(self, info, d):
+        """Disturbances over the horizon, (N, nd): ``info["forecast"]`` padded with its last
+        row, or the current disturbance held when there is no forecast."""
+        N = self.horizon
+        fc = info.get("forecast")
+        fc = d[None, :] if fc is None or len(fc) == 0 else np.asarray(fc, float)
+        if len(fc) < N:
+            fc = np.vstack([fc, np.repeat(fc[-1:], N - len(fc), axis=0)])
+        return fc[:N]
+
+    def _set_parameters(self, prev, d_forecast):
+        p, src, N = self.mpc.params, self.source, self.horizon
+        sx, su = np.asarray(src.state_scale, float), self._input_scale
+        if src.varying:
+            A, B, C, D = self._scaled_matrices()
+            p["A"].value, p["B"].value, p["C"].value, p["D"].value = A, B, C, D
+            for key, v in zip(("u_lo", "u_hi", "u_ref"), self._scaled_inputs()):
+                p[key].value = np.tile(v[:, None], (1, N))
+        W, V = src.forcing(d_forecast)
+        p["x_init"].value = src.state() / sx
+        p["W"].value = (W / sx).T
+        p["V"].value = V[:, self._rows].T
+        p["u_prev"].value = (prev - src.u0) / su
+
+    def _solve(self) -> str:
+        options = dict(DEFAULT_SOLVER_OPTIONS)
+        options.update(self.solver_options or {})
+        try:
+            self.mpc.problem.solve(solver=cp.OSQP, warm_start=bool(self.warm_start),
+                                   **options)
+        except cp.error.SolverError as exc:
+            return f"solver_error: {exc}"
+        return str(self.mpc.problem.status)
+
+    def _decide(self, status, prev, step):
+        """The action to play, the fallback kind (or None) and the predicted excursion."""
+        spec = self.spec
+        lo = np.maximum(spec.low, prev - spec.max_change)
+        hi = np.minimum(spec.high, prev + spec.max_change)
+        U = self.mpc.U.value
+        if status in SOLVED and U is not None and np.all(np.isfinite(U)):
+            self.plan = self.source.u0 + self._input_scale * U.T
+            self._plan_age = 0
+            slack = self._excursion()
+            fallback = "slack" if slack > self.slack_tolerance else None
+            if fallback and not self._warned_slack:
+                self._warned_slack = True
+                warnings.warn(f"controller {self.name!r}: at step {step} the comfort band "
+                              f"cannot be held (predicted excursion {slack:.3g}); playing the "
+                              "slack solution", RuntimeWarning, stacklevel=3)
+            action = self.plan[0]
+        else:
+            slack = float("nan")
+            if self.plan is not None and self._plan_age + 1 < len(self.plan):
+                self._plan_age += 1
+                action, fallback = self.plan[self._plan_age], "plan"
+            else:
+                action, fallback = prev, "hold"
+            what = "the shifted plan" if fallback == "plan" else "the previous action"
+            warnings.warn(f"controller {self.name!r}: OSQP returned status {status!r} at step "
+                          f"{step}; falling back to {what}", RuntimeWarning, stacklevel=3)
+        if fallback:
+            self.fallbacks += 1
+            self.fallback_counts[fallback] += 1
+        # Solver tolerances must not make the safety layer intervene.
+        return np.clip(action, lo, hi), fallback, slack
+
+    def _excursion(self) -> float:
+        """Largest predicted distance outside the true comfort band, output units."""
+        if not self._comfort_rows:
+            return 0.0
+        Y = self.mpc.Y.value[self._local["comfort"]]
+        lo, hi = self._true_band
+        out = np.maximum(lo[:, None] - Y, 0.0) + np.maximum(Y - hi[:, None], 0.0)
+        return float(out.max())
+
+    # ---------------------------------------------------- online identification
+    def _collect(self, obs, prev, d_prev) -> bool:
+        """Record the step just taken; fit the ARX model and build the QP once enough data
+        is in. True when the controller is ready for MPC."""
+        data = self._warmup_data
+        if d_prev is not None:
+            data["y"].append(obs)
+            data["u"].append(prev)
+            data["d"].append(d_prev)
+        if len(data["y"]) < self._warmup_length(len(self._d_prev)):
+            return False
+        spec, src = self.spec, self.source
+        idx = [spec.obs_index(n) for n in src.outputs]
+        y, u, dist = (np.asarray(data[k]) for k in ("y", "u", "d"))
+        if self.arx_disturbances is not None:
+            dist = dist[:, list(self.arx_disturbances)]
+        na, nb, nl = _orders(self)
+        arx = fit_arx(y[:, idx], u, dist if nl else None, na, nb, nl,
+                      output_names=src.outputs, input_names=spec.action_names,
+                      disturbance_index=self.arx_disturbances)
+        src.set_model(arx)
+        # The last row is pushed by the regular update of this step.
+        src.seed_history(y[:-1, idx], u[:-1], np.asarray(data["d"])[:-1])
+        self.arx = arx
+        self.mpc = self._build()
+        return True
+
+    def _excite(self, prev, step):
+        """A safe random-walk move for identification, within the bounds and rate limits."""
+        spec = self.spec
+        step_size = np.where(np.isfinite(spec.max_change), spec.max_change,
+                             0.05 * self._input_scale)
+        move = self.rng.uniform(-1.0, 1.0, spec.n_act) * self.excitation * step_size
+        self.last_status = "warmup"
+        self.log.append({"step": step, "status": "warmup", "fallback": None, "slack": 0.0,
+                         "solve_ms": 0.0, "cost": float("nan")})
+        return np.clip(prev + move, spec.low, spec.high)
+
+    def _warmup_length(self, nd):
+        if self.warmup_steps is not None:
+            return int(self.warmup_steps)
+        na, nb, nl = _orders(self)
+        ny = len(self.source.outputs)
+        nd = nd if self.arx_disturbances is None else len(self.arx_disturbances)
+        return 10 * (ny * na + self.spec.n_act * nb + nd * nl + 1)
+
+
+def _square(value, n, what, name):
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim <= 1:
+        arr = np.diag(np.broadcast_to(arr, (n,)))
+    if arr.shape != (n, n) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"controller {name!r}: {what} must be {n} weights or an {n}x{n} "
+                         f"matrix, got shape {np.shape(value)}")
+    return arr

@@ -1,0 +1,696 @@
+"""Nonlinear economic MPC on the plant's exact model with perfect forecasts: the oracle.
+
+:class:`NonlinearMPCController` (registry name ``"nonlinear-mpc"``) is the upper bound of a
+comparison: it optimises the plant's own casadi model (``env.model()``, no mismatch), sees the
+disturbances of the whole horizon exactly (``info["forecast"]``, the plant's table) and keeps a
+copy of the plant's state that the plant's exact model propagates. Nothing a real controller
+could do better on the plant's physics, except a longer horizon. It sets ``is_oracle = True``,
+so :func:`toolkit.compare` adds regret columns relative to it.
+
+Problem solved at every step (casadi ``nlpsol`` with ipopt, built once at ``reset``)::
+
+    min   Σ_k  P̄_k / P_ref                                    energy (every power output)
+        + w_c Σ_k Σ_z (s_kz + w_q s_kz²)                       comfort slack, per unit of band
+        + w_m Σ_k Σ_j ((u_kj - u_k-1,j) / Δ_j)²                input moves
+    s.t.  x_0 = x̂,  x_k+1 = Φ(x_k, u_k, d_k)                   exact model, discretised
+          lo + m - s_kz <= ȳ_kz <= hi - m + s_kz,  s_kz >= 0   soft comfort band
+          u_low <= u_k <= u_high,  |u_k - u_k-1| <= Δ           hard bounds and rate limits
+          (u_-1 = info["previous_action"])
+
+over ``k = 0 .. N-1`` with ``N = horizon``. ``P̄_k`` is the average over step ``k`` of the
+sum of the plant's power observations (``spec.power_observations``; on the data center IT plus
+HVAC power, because IT power depends on the inlet temperature); ``ȳ_kz`` is each comfort
+temperature as its sensor reports it: the interval average on the data center, the value at
+the end of the step on the single zone (:func:`~controllers.estimators.observation_timing`).
+``P_ref`` is the total power at the model's nominal point, so the energy term is about 1 per
+step; ``w_c`` = 100 (an exact L1 penalty: a violation of 1 K costs 100 × the whole plant's
+power for one step, far more than any saving) with a small quadratic part ``w_q`` = 1, and
+``w_m`` = 1e-3 per (move / rate limit)². ``m`` (``comfort_margin``, 0.05 of the temperature
+unit) keeps the optimum, which lies *on* the band edge, from grazing it by round-off. No
+terminal cost: the 6-hour horizon of the data center covers its internal-mass time constant
+(~2.3 h) several times.
+
+Discretisation of ``dx/dt = f(x, u, d)`` (``u`` and ``d`` held over each step, as the plants
+do), chosen by ``scheme``:
+
+- ``"rk4"``: multiple shooting, the state at every step a decision variable, ``substeps``
+  classical Runge-Kutta steps inside each step; the averages ``ȳ`` and ``P̄`` are quadratures
+  of ``h`` integrated with the same stages. Used for the data center: 17 sub-steps of 53 s
+  (the zone air's time constant is about 2.7 min).
+- ``"collocation"``: direct collocation with Radau IIA polynomials of ``degree`` 3 on
+  ``substeps`` intervals per step (L-stable, order 5), averages by the Radau quadrature. Used
+  for the single zone, whose coil state ``T2`` has a millisecond time constant inside one-minute
+  steps: the implicit scheme resolves it as the quasi-static state it physically is, with no
+  model change.
+- ``"auto"`` (default): the spectral radius ``ρ`` of ``∂f/∂x`` at the nominal state and
+  disturbance, over the corners of the input box, gives ``ρT`` per step; RK4 with
+  ``ceil(ρT/0.5)`` sub-steps when that is at most 40, else collocation.
+
+State (``state_source``): the oracle may use perfect information, but the protocol hands a
+controller observations only, so
+
+- ``"model"`` (default): the controller keeps its own copy of the plant's state, propagated
+  every step by the exact model (casadi CVODES on ``f``, tolerances 1e-10) from the action
+  actually applied (``info["previous_action"]``) and the disturbance of that step; then the
+  measured states are corrected by the sensors: set to them for end-of-step sensors (single
+  zone: every state is measured, so the state is exact), shifted by the measured minus the
+  predicted interval average for averaging sensors (data center: the unmeasured
+  internal-mass temperatures come from the model alone). The first decision starts from the
+  first observation, the unmeasured states at rest for the nominal action (exact: the data
+  center starts at that equilibrium). ``log["prediction_error"]`` records the largest
+  |measured − predicted| of every step: about 1e-9 K with the exact model, i.e. the state is
+  the true one.
+- ``"observer"`` or ``"kalman"``: the estimators of :mod:`controllers.estimators` (for a model
+  with mismatch); their load estimates are ignored, the forecast carries the disturbances.
+
+Warm start: ipopt starts from the previous solution shifted by one step (its last step
+repeated), primal and dual (``warm_start_init_point``); the first solve starts from the model
+simulated with the previous action held.
+
+Bad input: when ipopt does not return ``Solve_Succeeded`` or ``Solved_To_Acceptable_Level``
+(maximum iterations, restoration failure, infeasibility, a non-finite evaluation) or raises,
+or the forecast or state is not finite, the controller applies the previous accepted plan
+shifted by the number of steps since it was computed (the previous action once the plan is
+used up), limited to the bounds and rate limits; it counts ``fallbacks``, keeps ipopt's
+``return_status`` in ``last_status`` (and every step's in ``log["status"]``) and never raises
+from ``act``. A comfort band the actuators cannot reach is not a failure: the slack absorbs
+it, the step is counted in ``slack_steps`` (first-step slack above 1e-3).
+
+Decision time is tens to hundreds of milliseconds (``log["solve_ms"]``, and the rollout's
+``decision_ms``).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import casadi as ca
+import numpy as np
+
+from .base import BaseController
+from .estimators import make_estimator, observation_timing, typical_scale
+from .linearize import continuous_jacobians, jacobian_function, sensor_outputs
+
+__all__ = ["NonlinearMPCController", "DEFAULT_HORIZON", "ACCEPTED_STATUSES",
+           "radau_coefficients"]
+
+#: Default horizon per plant, steps: 6 h of 15-min steps on the data center, 30 min of
+#: one-minute steps on the single zone (twice its zone time constant); 24 for any other.
+DEFAULT_HORIZON = {"datacenter": 24, "datacenter-eplus": 24, "single-zone": 30}
+
+#: ipopt return statuses whose solution is applied; anything else triggers the fallback.
+ACCEPTED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+_RK4_STEP_RATIO = 0.5       # target ρ·h of one RK4 sub-step (RK4 is stable to 2.78)
+_RK4_MAX_SUBSTEPS = 40      # beyond this the model counts as stiff: collocation
+_SLACK_REPORT = 1e-3        # first-step slack (temperature unit) counted in slack_steps
+
+
+def radau_coefficients(degree: int):
+    """Radau IIA collocation on ``[0, 1]``: points, derivative matrix, end and quadrature weights.
+
+    Parameters
+    ----------
+    degree : int
+        Number of collocation points (polynomial degree), 1 to 9.
+
+    Returns
+    -------
+    tau : numpy.ndarray
+        ``(degree + 1,)``: 0 followed by the Radau points (the last is 1).
+    C : numpy.ndarray
+        ``(degree + 1, degree)``: ``C[r, j]`` is the derivative of the Lagrange polynomial of
+        point ``r`` at collocation point ``j + 1``.
+    D : numpy.ndarray
+        ``(degree + 1,)``: the polynomial's value at 1 (the end state) per point.
+    B : numpy.ndarray
+        ``(degree,)``: Radau quadrature weights of the collocation points (exact for
+        polynomials of degree ``2·degree - 2``; the initial point is not used, so a fast
+        transient at the start of an interval does not bias the averages).
+    """
+    degree = int(degree)
+    if not 1 <= degree <= 9:
+        raise ValueError(f"collocation degree must be 1 to 9, got {degree}")
+    tau = np.array([0.0] + list(ca.collocation_points(degree, "radau")))
+    C = np.zeros((degree + 1, degree))
+    D = np.zeros(degree + 1)
+    for r in range(degree + 1):
+        poly = np.poly1d([1.0])
+        for s in range(degree + 1):
+            if s != r:
+                poly *= np.poly1d([1.0, -tau[s]]) / (tau[r] - tau[s])
+        D[r] = poly(1.0)
+        der = np.polyder(poly)
+        C[r] = [der(t) for t in tau[1:]]
+    B = np.zeros(degree)
+    for j in range(degree):
+        poly = np.poly1d([1.0])
+        for s in range(degree):
+            if s != j:
+                poly *= np.poly1d([1.0, -tau[1 + s]]) / (tau[1 + j] - tau[1 + s])
+        B[j] = np.polyint(poly)(1.0)
+    return tau, C, D, B
+
+
+def _state_read_by(model, output):
+    """The state an output reads directly (its ``∂h/∂x`` row a unit vector, no ``u``, ``d``
+    dependence), else None."""
+    jac = continuous_jacobians(model, model.x0, model.u0, model.d0)
+    row = jac.C[output]
+    if np.any(jac.D[output]) or np.any(jac.F[output]):
+        return None
+    hits = np.flatnonzero(row)
+    if len(hits) == 1 and row[hits[0]] == 1.0:
+        return int(hits[0])
+    return None
+
+
+class NonlinearMPCController(BaseController):
+    """Economic nonlinear MPC (casadi + ipopt) on the exact model with perfect forecasts.
+
+    Parameters
+    ----------
+    horizon : int, optional
+        Prediction horizon, steps; default :data:`DEFAULT_HORIZON` for the plant (24 on the
+        data center, 30 on the single zone). ``forecast_steps`` equals it.
+    scheme : {"auto", "rk4", "collocation"}, optional
+        Discretisation of the model (module docstring); default ``"auto"``.
+    substeps : int, optional
+        RK4 sub-steps or collocation intervals per control step; default from the model's
+        stiffness for RK4, 1 for collocation.
+    degree : int, optional
+        Radau collocation degree (default 3).
+    comfort_weight : float, optional
+        ``w_c``: weight of one unit of comfort slack (K or °F) for one step, in units of the
+        plant's nominal total power for one step (default 100).
+    comfort_quadratic : float, optional
+        ``w_q``: quadratic slack weight relative to ``comfort_weight``, per unit² (default 1).
+    move_weight : float, optional
+        ``w_m``: weight of a move of one rate limit (of one input range where unlimited), same
+        units (default 1e-3).
+    comfort_margin : float, optional
+        Back-off ``m`` from both band edges, temperature unit (default 0.05).
+    state_source : {"model", "observer", "kalman"}, optional
+        Where the initial state of every problem comes from (module docstring).
+    estimator_options : dict, optional
+        Options of the estimator for ``state_source="observer"`` or ``"kalman"``.
+    max_iter : int, optional
+        ipopt's iteration limit (default 200).
+    tol : float, optional
+        ipopt's convergence tolerance (default 1e-6).
+    warm_start : bool, optional
+        Start ipopt from the shifted previous solution (default True).
+    ipopt_options : dict, optional
+        Further ipopt options (names without the ``ipopt.`` prefix), e.g.
+        ``{"linear_solver": "ma27"}``.
+
+    Attributes
+    ----------
+    fallbacks : int
+        Steps where the solution was not usable and the fallback plan was applied.
+    slack_steps : int
+        Steps whose applied plan needed comfort slack at its first step (band unreachable).
+    last_status : str
+        ipopt's ``return_status`` of the last solve (or ``"exception: ..."``, ``"bad state"``,
+        ``"bad forecast"``).
+    plan : numpy.ndarray
+        ``(horizon, nu)``: the last accepted input plan, action units.
+    predicted_states : numpy.ndarray
+        ``(horizon + 1, nx)``: its predicted state trajectory, model state units.
+    scheme_, substeps_, horizon_ : str, int, int
+        The discretisation and horizon in use (after ``reset``).
+    log : dict of list
+        Per ``act``: ``"status"``, ``"iterations"``, ``"solve_ms"``, ``"fallback"`` (bool),
+        ``"x_hat"``, ``"slack"`` (largest first-step slack), ``"prediction_error"`` (largest
+        |measured − predicted| of the measured states, NaN on the first step and for the
+        estimators).
+    """
+
+    name = "nonlinear-mpc"
+    needs_model = True
+    is_oracle = True
+    OPTIONS = {"horizon": None, "scheme": "auto", "substeps": None, "degree": 3,
+               "comfort_weight": 100.0, "comfort_quadratic": 1.0, "move_weight": 1e-3,
+               "comfort_margin": 0.05, "state_source": "model", "estimator_options": None,
+               "max_iter": 200, "tol": 1e-6, "warm_start": True, "ipopt_options": None}
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        self._check_options()
+        self.forecast_steps = int(self.horizon) if self.horizon is not None else 0
+        self.fallbacks = 0
+        self.slack_steps = 0
+        self.last_status = None
+        self._nlp = None
+
+    # ----------------------------------------------------------------------- options
+    def _check_options(self):
+        name = self.name
+        if self.horizon is not None and (int(self.horizon) != self.horizon or self.horizon < 1):
+            raise ValueError(f"controller {name!r}: horizon must be a positive integer, "
+                             f"got {self.horizon!r}")
+        if self.scheme not in ("auto", "rk4", "collocation"):
+            raise ValueError(f"controller {name!r}: scheme must be 'auto', 'rk4' or "
+                             f"'collocation', got {self.scheme!r}")
+        if self.substeps is not None and (int(self.substeps) != self.substeps
+                                          or self.substeps < 1):
+            raise ValueError(f"controller {name!r}: substeps must be a positive integer, "
+                             f"got {self.substeps!r}")
+        if int(self.degree) != self.degree or not 1 <= self.degree <= 9:
+            raise ValueError(f"controller {name!r}: degree must be an integer 1 to 9, "
+                             f"got {self.degree!r}")
+        for key in ("comfort_weight", "comfort_quadratic", "move_weight", "comfort_margin"):
+            value = getattr(self, key)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"controller {name!r}: {key} must be a non-negative number, "
+                                 f"got {value!r}")
+        if self.state_source not in ("model", "observer", "kalman"):
+            raise ValueError(f"controller {name!r}: state_source must be 'model', 'observer' "
+                             f"or 'kalman', got {self.state_source!r}")
+        if self.estimator_options and self.state_source == "model":
+            raise ValueError(f"controller {name!r}: estimator_options need state_source "
+                             "'observer' or 'kalman'")
+        if int(self.max_iter) != self.max_iter or self.max_iter < 0:
+            raise ValueError(f"controller {name!r}: max_iter must be a non-negative integer, "
+                             f"got {self.max_iter!r}")
+        if not (isinstance(self.tol, (int, float)) and self.tol > 0):
+            raise ValueError(f"controller {name!r}: tol must be positive, got {self.tol!r}")
+        if self.ipopt_options is not None and not isinstance(self.ipopt_options, dict):
+            raise TypeError(f"controller {name!r}: ipopt_options must be a dict")
+
+    # ------------------------------------------------------------------------ design
+    def reset(self, spec, model=None, seed=None):
+        super().reset(spec, model, seed)
+        name = self.name
+        if not spec.comfort_band:
+            raise ValueError(f"controller {name!r}: plant {spec.name!r} has no comfort band")
+        if not spec.power_observations:
+            raise ValueError(f"controller {name!r}: plant {spec.name!r} has no power "
+                             "observations to minimise")
+        outputs = list(model.output_names)
+        missing = [o for o in list(spec.comfort_band) + list(spec.power_observations)
+                   if o not in outputs]
+        if missing:
+            raise ValueError(f"controller {name!r}: the model of plant {spec.name!r} has no "
+                             f"outputs {missing}")
+        self.horizon_ = int(self.horizon if self.horizon is not None
+                            else DEFAULT_HORIZON.get(spec.name, 24))
+        self.forecast_steps = self.horizon_
+        self.timing = observation_timing(spec)
+        self._comfort_out = [outputs.index(o) for o in spec.comfort_band]
+        self._power_out = [outputs.index(o) for o in spec.power_observations]
+        self._comfort_state = [_state_read_by(model, o) for o in self._comfort_out]
+        self._band = np.array(list(spec.comfort_band.values()), float)
+        self._T = float(spec.control_interval) / float(model.time_unit)
+        self._x_scale = typical_scale(model.state_units)
+        width = spec.high - spec.low
+        self._u_scale = np.where(np.isfinite(width), width, np.maximum(np.abs(model.u0), 1.0))
+        dmax = spec.max_change
+        self._limited = np.flatnonzero(np.isfinite(dmax))
+        self._move_scale = np.where(np.isfinite(dmax), dmax, self._u_scale)
+        y0 = model.output(model.x0, model.u0, model.d0)
+        self.reference_power = float(max(abs(np.sum(y0[self._power_out])), 1.0))
+        self.scheme_, self.substeps_ = self._choose_scheme(spec, model)
+        self._build(spec, model)
+        self._build_simulator(model)
+        self._x = None
+        self._d_prev = None
+        self._estimator = None
+        if self.state_source != "model":
+            self._estimator = make_estimator(self.state_source,
+                                             **dict(self.estimator_options or {}))
+            self._estimator.reset(spec, model, timing=self.timing)
+        self._sensors = list(sensor_outputs(model))
+        self._measured = list(model.measured_states)
+        self.fallbacks = 0
+        self.slack_steps = 0
+        self.last_status = None
+        self.plan = None
+        self.predicted_states = None
+        self._plan_age = 0
+        self._warm = None
+        self.log = {"status": [], "iterations": [], "solve_ms": [], "fallback": [],
+                    "x_hat": [], "slack": [], "prediction_error": []}
+
+    def _choose_scheme(self, spec, model):
+        """``(scheme, substeps)`` from the options and the model's stiffness."""
+        jac = jacobian_function(model)
+        lo, hi = spec.low, spec.high
+        corners = [np.where([(c >> j) & 1 for j in range(model.nu)], hi, lo)
+                   for c in range(2 ** min(model.nu, 8))]
+        rho = 0.0
+        for u in [np.asarray(model.u0, float)] + corners:
+            A = np.asarray(jac(model.x0, u, model.d0)[1], float)
+            rho = max(rho, float(np.max(np.abs(np.linalg.eigvals(A)))))
+        self.stiffness = rho * self._T          # spectral radius × step, dimensionless
+        rk4_substeps = max(1, math.ceil(self.stiffness / _RK4_STEP_RATIO))
+        scheme = self.scheme
+        if scheme == "auto":
+            scheme = "rk4" if rk4_substeps <= _RK4_MAX_SUBSTEPS else "collocation"
+        if self.substeps is not None:
+            return scheme, int(self.substeps)
+        return scheme, (rk4_substeps if scheme == "rk4" else 1)
+
+    def _build(self, spec, model):
+        """The NLP, with decision variables blocked per step (for shifting warm starts)."""
+        nx, nu, nd = model.nx, model.nu, model.nd
+        nc, N, M = len(self._comfort_out), self.horizon_, self.substeps_
+        xs, us = ca.DM(self._x_scale), ca.DM(self._u_scale)
+        h = self._T / M
+        f, hfun = model.f, model.h
+        colloc = self.scheme_ == "collocation"
+        if colloc:
+            _, Cc, Dc, Bc = radau_coefficients(self.degree)
+            nk = M * self.degree * nx
+        else:
+            nk = 0
+        # Parameters: initial state (scaled), previous action (scaled), forecast.
+        p_x0 = ca.SX.sym("x0", nx)
+        p_u = ca.SX.sym("u_prev", nu)
+        p_d = ca.SX.sym("d", nd, N)
+        blocks, g_blocks = [], []
+        J = 0
+        lo_band = ca.DM(self._band[:, 0] + self.comfort_margin)
+        hi_band = ca.DM(self._band[:, 1] - self.comfort_margin)
+        x_prev, u_prev = p_x0 * xs, p_u * us
+        wc, wq, wm = self.comfort_weight, self.comfort_quadratic, self.move_weight
+        mscale = ca.DM(self._move_scale)
+        for k in range(N):
+            U_t = ca.SX.sym(f"U{k}", nu)
+            S = ca.SX.sym(f"S{k}", nc)
+            K_t = ca.SX.sym(f"K{k}", nk)
+            X_t = ca.SX.sym(f"X{k + 1}", nx)
+            U, X = U_t * us, X_t * xs
+            d = p_d[:, k]
+            if colloc:
+                dyn, x_end, y_avg, x_avg = self._collocation(f, hfun, x_prev, U, d, K_t, xs,
+                                                             h, M, Cc, Dc, Bc)
+            else:
+                dyn, (x_end, y_avg, x_avg) = [], self._rk4(f, hfun, x_prev, U, d, h, M)
+            dyn = ca.vertcat(*dyn, (x_end - X) / xs)
+            if self.timing == "average":
+                y_comfort = ca.vertcat(*[y_avg[o] if i is None else x_avg[i]
+                                         for o, i in zip(self._comfort_out,
+                                                         self._comfort_state)])
+            else:
+                y_comfort = hfun(X, U, d)[self._comfort_out]
+            power = ca.sum1(y_avg[self._power_out])
+            move = (U - u_prev) / mscale
+            J += power / self.reference_power
+            J += wc * ca.sum1(S + wq * S ** 2) + wm * ca.sumsqr(move)
+            g_blocks.append(ca.vertcat(dyn, y_comfort + S, y_comfort - S,
+                                       move[self._limited.tolist()]))
+            blocks.append(ca.vertcat(U_t, S, K_t, X_t))
+            x_prev, u_prev = X, U
+        w = ca.vertcat(*blocks)
+        g = ca.vertcat(*g_blocks)
+        p = ca.vertcat(p_x0, p_u, ca.vec(p_d))
+        self._block = nu + nc + nk + nx
+        self._gblock = g_blocks[0].numel()
+        self._offsets = {"U": 0, "S": nu, "K": nu + nc, "X": nu + nc + nk}
+        # Bounds, per block.
+        inf = np.inf
+        lbw = np.concatenate([spec.low / self._u_scale, np.zeros(nc), np.full(nk, -inf),
+                              np.full(nx, -inf)])
+        ubw = np.concatenate([spec.high / self._u_scale, np.full(nc + nk + nx, inf)])
+        ndyn = nk + nx
+        nl = len(self._limited)
+        lim = np.ones(nl)       # moves are scaled by the rate limits: |move| <= 1
+        lbg = np.concatenate([np.zeros(ndyn), np.asarray(lo_band).ravel(), np.full(nc, -inf),
+                              -lim])
+        ubg = np.concatenate([np.zeros(ndyn), np.full(nc, inf), np.asarray(hi_band).ravel(),
+                              lim])
+        self._lbw, self._ubw = np.tile(lbw, N), np.tile(ubw, N)
+        self._lbg, self._ubg = np.tile(lbg, N), np.tile(ubg, N)
+        opts = {"print_time": False, "error_on_fail": False,
+                "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(self.max_iter),
+                          "tol": float(self.tol), "acceptable_tol": 1e-4,
+                          "acceptable_iter": 5}}
+        if self.warm_start:
+            opts["ipopt"].update({"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
+                                  "warm_start_mult_bound_push": 1e-6, "mu_init": 1e-4})
+        opts["ipopt"].update(dict(self.ipopt_options or {}))
+        self._solver = ca.nlpsol("nonlinear_mpc", "ipopt", {"x": w, "p": p, "f": J, "g": g},
+                                 opts)
+        # Numeric one-step map for the initial guess: (x, u, d) -> x_end (unscaled).
+        xa, ua, da = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("d", nd)
+        if colloc:
+            self._guess_step = None         # collocation guesses hold the state
+        else:
+            self._guess_step = ca.Function("guess", [xa, ua, da],
+                                           [self._rk4(f, hfun, xa, ua, da, h, M)[0]])
+        self._nlp = True
+
+    @staticmethod
+    def _rk4(f, hfun, x, u, d, h, M):
+        """End state and interval-average outputs after ``M`` RK4 sub-steps of length ``h``."""
+        # Outputs: their RK4 stage quadrature (exact for outputs linear in the state, like
+        # the zone temperatures) would evaluate h four times per sub-step; instead h is
+        # evaluated on the sub-step grid and averaged with the trapezoid rule, while the
+        # outputs that are states get the stage quadrature of the states themselves.
+        y_start = hfun(x, u, d)
+        q = 0.5 * y_start
+        qx = 0
+        for m in range(M):
+            k1 = f(x, u, d)
+            x2 = x + 0.5 * h * k1
+            k2 = f(x2, u, d)
+            x3 = x + 0.5 * h * k2
+            k3 = f(x3, u, d)
+            x4 = x + h * k3
+            k4 = f(x4, u, d)
+            qx = qx + (x + 2 * x2 + 2 * x3 + x4) / 6.0
+            x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            q = q + (0.5 if m == M - 1 else 1.0) * hfun(x, u, d)
+        return x, q / M, qx / M
+
+    def _collocation(self, f, hfun, x, u, d, K_t, xs, h, M, C, D, B):
+        """Radau collocation equations (scaled), end state and interval-average outputs."""
+        nx, deg = x.numel(), self.degree
+        res, q, qx = [], 0, 0
+        start = x
+        for m in range(M):
+            pts = [start] + [K_t[(m * deg + j) * nx:(m * deg + j + 1) * nx] * xs
+                             for j in range(deg)]
+            for j in range(deg):
+                slope = sum(C[r, j] * pts[r] for r in range(deg + 1))
+                res.append((h * f(pts[j + 1], u, d) - slope) / xs)
+                q = q + B[j] * hfun(pts[j + 1], u, d)
+                qx = qx + B[j] * pts[j + 1]
+            start = sum(D[r] * pts[r] for r in range(deg + 1))
+        return res, start, q / M, qx / M
+
+    def _build_simulator(self, model):
+        """CVODES on the exact model over one step, with ``h`` as quadrature (averages)."""
+        x, u, d = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu), ca.SX.sym("d", model.nd)
+        dae = {"x": x, "p": ca.vertcat(u, d), "ode": model.f(x, u, d),
+               "quad": model.h(x, u, d)}
+        opts = {"reltol": 1e-10, "abstol": 1e-10, "max_num_steps": 100000,
+                "disable_internal_warnings": True}
+        self._simulator = ca.integrator("nonlinear_mpc_sim", "cvodes", dae, 0.0, self._T, opts)
+
+    # ------------------------------------------------------------------------- state
+    def simulate_step(self, x, u, d):
+        """The exact model over one step: ``(x_end, average outputs)``, model units."""
+        res = self._simulator(x0=x, p=np.concatenate([u, d]))
+        return (np.asarray(res["xf"], float).ravel(),
+                np.asarray(res["qf"], float).ravel() / self._T)
+
+    def _initial_state(self, obs, u, d):
+        """Measured states from ``obs``; the others at rest for ``u``, ``d`` (Newton)."""
+        model = self.model
+        x = np.asarray(model.x0, float).copy()
+        x[self._measured] = obs[self._sensors]
+        free = [i for i in range(model.nx) if i not in self._measured]
+        if free:
+            jac = jacobian_function(model)
+            for _ in range(20):
+                f0, A = (np.asarray(v, float) for v in jac(x, u, d)[:2])
+                f0 = f0.ravel()[free]
+                if np.max(np.abs(f0)) < 1e-12:
+                    break
+                try:
+                    x[free] -= np.linalg.solve(A[np.ix_(free, free)], f0)
+                except np.linalg.LinAlgError:
+                    break
+        return x
+
+    def _state(self, obs, info, u_prev):
+        """Estimate of the current state and the largest prediction error (NaN if none)."""
+        d_now = np.asarray(info.get("disturbance", self.model.d0), float)
+        first = self._d_prev is None
+        error = float("nan")
+        finite_obs = bool(np.all(np.isfinite(obs)))
+        if self._estimator is not None:
+            if first:
+                x, _ = self._estimator.initialize(obs, u_prev, d_now)
+            else:
+                x, _ = self._estimator.update(obs, u_prev, self._d_prev)
+        elif first:
+            x = self._initial_state(obs, u_prev, d_now)
+        else:
+            if self.timing == "end" and len(self._measured) == self.model.nx:
+                x = self._x.copy()          # every state is measured: no prediction needed
+                predicted = None
+                if finite_obs:
+                    error = float(np.max(np.abs(obs[self._sensors] - self._predicted_end)))
+            else:
+                x, avg = self.simulate_step(self._x, u_prev, self._d_prev)
+                predicted = avg if self.timing == "average" else self.model.output(
+                    x, u_prev, self._d_prev)
+            if finite_obs:
+                if predicted is not None:
+                    miss = obs[self._sensors] - predicted[self._sensors]
+                    error = float(np.max(np.abs(miss)))
+                    x[self._measured] += miss
+                else:
+                    x[self._measured] = obs[self._sensors]
+        self._d_prev = d_now
+        self._x = np.asarray(x, float)
+        return self._x.copy(), error
+
+    # -------------------------------------------------------------------------- law
+    def _forecast(self, info):
+        N, nd = self.horizon_, self.model.nd
+        fc = info.get("forecast")
+        if fc is None:
+            d = np.asarray(info.get("disturbance", self.model.d0), float)
+            return np.tile(d, (N, 1))
+        fc = np.asarray(fc, float)
+        if fc.ndim != 2 or fc.shape[1] != nd or len(fc) == 0:
+            raise ValueError(f"forecast must have shape ({N}, {nd}), got {fc.shape}")
+        if len(fc) < N:
+            fc = np.vstack([fc, np.tile(fc[-1], (N - len(fc), 1))])
+        return fc[:N]
+
+    def _initial_guess(self, x0, u_prev, fc):
+        """Blocks for the first solve: the previous action held, the model simulated."""
+        N = self.horizon_
+        o = self._offsets
+        w = np.zeros((N, self._block))
+        x = x0.copy()
+        u = np.clip(u_prev, self.spec.low, self.spec.high)
+        for k in range(N):
+            if self._guess_step is not None:
+                x_next = np.asarray(self._guess_step(x, u, fc[k]), float).ravel()
+                if not np.all(np.isfinite(x_next)):
+                    x_next = x
+            else:
+                x_next = x
+            w[k, o["U"]:o["S"]] = u / self._u_scale
+            nk = o["X"] - o["K"]
+            if nk:
+                w[k, o["K"]:o["X"]] = np.tile(x_next / self._x_scale, nk // len(x))
+            w[k, o["X"]:] = x_next / self._x_scale
+            x = x_next
+        return w.ravel(), None, None
+
+    def _shifted(self):
+        """The previous solution (primal, bound and constraint multipliers) shifted a step."""
+        w, lam_x, lam_g = self._warm
+
+        def shift(v, size):
+            rows = v.reshape(self.horizon_, size)
+            return np.vstack([rows[1:], rows[-1:]]).ravel()
+
+        return (shift(w, self._block), shift(lam_x, self._block),
+                shift(lam_g, self._gblock))
+
+    def act(self, obs, info):
+        spec = self.spec
+        obs = np.asarray(obs, dtype=float)
+        u_prev = np.asarray(info.get("previous_action", spec.nominal_action), float)
+        u_prev = np.where(np.isfinite(u_prev), u_prev, spec.nominal_action)
+        u_prev = np.clip(u_prev, spec.low, spec.high)
+        t0 = time.perf_counter()
+        status, iterations, slack, solution = None, 0, float("nan"), None
+        x_hat = np.full(self.model.nx, np.nan)
+        error = float("nan")
+        try:
+            x_hat, error = self._state(obs, info, u_prev)
+            if not np.all(np.isfinite(x_hat)):
+                status = "bad state"
+            fc = self._forecast(info)
+            if status is None and not np.all(np.isfinite(fc)):
+                status = "bad forecast"
+            if status is None:
+                solution, status, iterations = self._solve(x_hat, u_prev, fc)
+        except Exception as exc:            # never crash the rollout: fall back instead
+            status = f"exception: {type(exc).__name__}: {exc}"
+            solution = None
+        solve_ms = (time.perf_counter() - t0) * 1e3
+        self.last_status = status
+        if solution is not None:
+            plan, states, slack = solution
+            self.plan, self.predicted_states, self._plan_age = plan, states, 0
+            if slack > _SLACK_REPORT:
+                self.slack_steps += 1
+            proposal = plan[0]
+            fallback = False
+        else:
+            self.fallbacks += 1
+            fallback = True
+            self._plan_age += 1
+            if self.plan is not None and self._plan_age < len(self.plan):
+                proposal = self.plan[self._plan_age]
+            else:
+                proposal = u_prev
+        lo = np.maximum(spec.low, u_prev - spec.max_change)
+        hi = np.minimum(spec.high, u_prev + spec.max_change)
+        action = np.clip(np.where(np.isfinite(proposal), proposal, u_prev), lo, hi)
+        if self.timing == "end" and self._x is not None and not fallback:
+            self._predicted_end = states[1][self._measured]
+        elif self.timing == "end" and self._x is not None:
+            # Predicted end state for the diagnostic, from the action actually chosen.
+            try:
+                self._predicted_end = self.simulate_step(self._x, action,
+                                                         self._d_prev)[0][self._measured]
+            except Exception:
+                self._predicted_end = np.full(len(self._measured), np.nan)
+        log = self.log
+        log["status"].append(status)
+        log["iterations"].append(iterations)
+        log["solve_ms"].append(solve_ms)
+        log["fallback"].append(fallback)
+        log["x_hat"].append(x_hat)
+        log["slack"].append(slack)
+        log["prediction_error"].append(error)
+        return action
+
+    def _solve(self, x_hat, u_prev, fc):
+        """One ipopt solve; ``(solution or None, status, iterations)``."""
+        p = np.concatenate([x_hat / self._x_scale, u_prev / self._u_scale, fc.ravel()])
+        if self._warm is not None and self.warm_start:
+            w0, lam_x0, lam_g0 = self._shifted()
+        elif self._warm is not None:
+            w0, lam_x0, lam_g0 = self._shifted()[0], None, None
+        else:
+            w0, lam_x0, lam_g0 = self._initial_guess(x_hat, u_prev, fc)
+        args = dict(x0=w0, p=p, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
+        if lam_x0 is not None:
+            args.update(lam_x0=lam_x0, lam_g0=lam_g0)
+        res = self._solver(**args)
+        stats = self._solver.stats()
+        status = str(stats.get("return_status", "unknown"))
+        iterations = int(stats.get("iter_count", 0))
+        w = np.asarray(res["x"], float).ravel()
+        if status not in ACCEPTED_STATUSES or not np.all(np.isfinite(w)):
+            return None, status, iterations
+        self._warm = (w, np.asarray(res["lam_x"], float).ravel(),
+                      np.asarray(res["lam_g"], float).ravel())
+        rows = w.reshape(self.horizon_, self._block)
+        o = self._offsets
+        plan = rows[:, o["U"]:o["S"]] * self._u_scale
+        states = np.vstack([x_hat, rows[:, o["X"]:] * self._x_scale])
+        slack = float(np.max(rows[0, o["S"]:o["K"]])) if o["K"] > o["S"] else 0.0
+        return (plan, states, slack), status, iterations
+
+    # ------------------------------------------------------------------- pickling
+    def __getstate__(self):
+        """Copies (``compare`` deep-copies controller objects) drop the casadi objects;
+        ``reset`` rebuilds them."""
+        state = dict(self.__dict__)
+        for key in ("_solver", "_simulator", "_guess_step", "_estimator"):
+            state.pop(key, None)
+        state["_nlp"] = None
+        return state

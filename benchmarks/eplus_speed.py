@@ -18,15 +18,24 @@ set-point manager and the VAV boxes on the thermostat), so it simulates the same
 weather but not exactly the same operation; EnergyPlus's own cost per timestep is nearly the
 same either way. The ratio API / plain is what the Python side adds.
 
-Target: API / plain ≤ 1.5 (the script prints PASS or FAIL). Memory: the process's peak
-resident set (``getrusage`` maxrss) after the runs, and its current resident set after each
-repeat (a rise from repeat to repeat would be a leak of EnergyPlus states).
+Target: API / plain ≤ 1.5 in wall time (the script prints PASS or FAIL). Process CPU time
+(both threads) is printed too: other processes on the machine stretch wall times, and the API's
+two-thread hand-offs most, while CPU time barely moves. Memory: the process's peak resident set
+(``getrusage`` maxrss) after the runs, and its current resident set after each repeat (a rise
+from repeat to repeat would be a leak of EnergyPlus states).
+
+When the target fails (or with ``--profile``) a diagnosis follows: the plain run's system
+timesteps per zone timestep (one counting callback); the plant's own callbacks run on one thread
+without the queues (private names of :mod:`plants.datacenter_eplus`), which splits the API's time
+into EnergyPlus's extra work under the plant's actuation, the callbacks' Python, and the rest
+(``env.step``, the queues, waiting for the other thread); and cProfile of one API run on both
+threads.
 
 Usage::
 
-    python benchmarks/eplus_speed.py                 # a year, 3 repeats (about a minute each)
+    python benchmarks/eplus_speed.py                 # a year, 3 repeats (several minutes)
     python benchmarks/eplus_speed.py --days 30 --repeats 3
-    python benchmarks/eplus_speed.py --profile       # ... and cProfile one API run
+    python benchmarks/eplus_speed.py --profile       # ... and the diagnosis even on PASS
 """
 from __future__ import annotations
 
@@ -320,7 +329,7 @@ def main(argv=None):
     parser.add_argument("--days", type=int, default=365, help="simulated days (default 365)")
     parser.add_argument("--repeats", type=int, default=3, help="runs of each (default 3)")
     parser.add_argument("--profile", action="store_true",
-                        help="also cProfile one API run (always done when the target fails)")
+                        help="also diagnose and cProfile (always done when the target fails)")
     args = parser.parse_args(argv)
     if args.days < 1 or args.repeats < 1:
         parser.error("--days and --repeats must be positive")

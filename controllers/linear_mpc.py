@@ -77,6 +77,7 @@ from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
+import osqp
 
 from .arx import ARXModel, arx_from_trajectory, default_arx_outputs, fit_arx
 from .base import BaseController
@@ -90,9 +91,11 @@ __all__ = ["LinearMPCController", "MPCProblem", "build_mpc_problem", "SOLVED"]
 SOLVED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 
 #: OSQP settings unless ``solver_options`` overrides them: tolerances well below the 0.01 K
-#: and 0.01 kg/s that matter, and enough iterations for the first (cold) solve.
+#: and 0.01 kg/s that matter (in scaled units), enough iterations for a cold solve, and no
+#: polishing (an extra factorisation per solve that these tolerances do not need).
 DEFAULT_SOLVER_OPTIONS = {"eps_abs": 1e-4, "eps_rel": 1e-4, "max_iter": 20000,
-                          "polish": False}
+                          "polishing" if int(osqp.__version__.split(".")[0]) >= 1
+                          else "polish": False}
 
 
 # ------------------------------------------------------------------------ the QP

@@ -27,16 +27,21 @@ step; ``w_c`` = 100 (an exact L1 penalty: a violation of 1 K costs 100 × the wh
 power for one step, far more than any saving) with a small quadratic part ``w_q`` = 1, and
 ``w_m`` = 1e-3 per (move / rate limit)². ``m`` (``comfort_margin``, 0.05 of the temperature
 unit) keeps the optimum, which lies *on* the band edge, from grazing it by round-off. No
-terminal cost: the 6-hour horizon of the data center covers its internal-mass time constant
-(~2.3 h) several times.
+terminal cost: on the data center the cheapest operation (coldest inlet air the band allows)
+is the same at every step, so the end of the horizon changes little (see the horizon figures
+in the README of issue 4's report).
 
 Discretisation of ``dx/dt = f(x, u, d)`` (``u`` and ``d`` held over each step, as the plants
 do), chosen by ``scheme``:
 
 - ``"rk4"``: multiple shooting, the state at every step a decision variable, ``substeps``
-  classical Runge-Kutta steps inside each step; the averages ``ȳ`` and ``P̄`` are quadratures
-  of ``h`` integrated with the same stages. Used for the data center: 17 sub-steps of 53 s
-  (the zone air's time constant is about 2.7 min).
+  classical Runge-Kutta steps inside each step. Interval averages of outputs that read a
+  state directly (the zone temperatures) are the RK4 quadrature of the state (fourth order,
+  the stages of the augmented system ``ż = x``); the other outputs (powers) are averaged with
+  the trapezoid rule on the sub-step grid, so ``h`` is evaluated once per sub-step rather than
+  four times. Used for the data center: with the calibrated zone air capacity (×9) the
+  fastest mode is about 16 min, ``ρT`` ≈ 1 and 2 sub-steps of 7.5 min predict one step of the
+  exact plant to 2e-4 K (the nominal air capacity would give ``ρT`` ≈ 9 and 18 sub-steps).
 - ``"collocation"``: direct collocation with Radau IIA polynomials of ``degree`` 3 on
   ``substeps`` intervals per step (L-stable, order 5), averages by the Radau quadrature. Used
   for the single zone, whose coil state ``T2`` has a millisecond time constant inside one-minute
@@ -58,13 +63,14 @@ controller observations only, so
   internal-mass temperatures come from the model alone). The first decision starts from the
   first observation, the unmeasured states at rest for the nominal action (exact: the data
   center starts at that equilibrium). ``log["prediction_error"]`` records the largest
-  |measured − predicted| of every step: about 1e-9 K with the exact model, i.e. the state is
+  |measured − predicted| of every step: about 1e-7 K with the exact model, i.e. the state is
   the true one.
 - ``"observer"`` or ``"kalman"``: the estimators of :mod:`controllers.estimators` (for a model
   with mismatch); their load estimates are ignored, the forecast carries the disturbances.
 
-Warm start: ipopt starts from the previous solution shifted by one step (its last step
-repeated), primal and dual (``warm_start_init_point``); the first solve starts from the model
+Warm start: ipopt starts from the last accepted solution shifted by the steps since it was
+computed (its last step repeated), primal and dual (``warm_start_init_point``, ``mu_init``
+1e-4): about 9 iterations instead of 17 cold. The first solve starts from the model
 simulated with the previous action held.
 
 Bad input: when ipopt does not return ``Solve_Succeeded`` or ``Solved_To_Acceptable_Level``
@@ -241,7 +247,6 @@ class NonlinearMPCController(BaseController):
         self.fallbacks = 0
         self.slack_steps = 0
         self.last_status = None
-        self._nlp = None
 
     # ----------------------------------------------------------------------- options
     def _check_options(self):
@@ -439,7 +444,6 @@ class NonlinearMPCController(BaseController):
         else:
             self._guess_step = ca.Function("guess", [xa, ua, da],
                                            [self._rk4(f, hfun, xa, ua, da, h, M)[0]])
-        self._nlp = True
 
     @staticmethod
     def _rk4(f, hfun, x, u, d, h, M):
@@ -586,12 +590,14 @@ class NonlinearMPCController(BaseController):
         return w.ravel(), None, None
 
     def _shifted(self):
-        """The previous solution (primal, bound and constraint multipliers) shifted a step."""
+        """The last accepted solution (primal, bound and constraint multipliers) shifted by
+        the steps since it was computed, its last step repeated."""
         w, lam_x, lam_g = self._warm
+        n = min(self._plan_age + 1, self.horizon_ - 1)
 
         def shift(v, size):
             rows = v.reshape(self.horizon_, size)
-            return np.vstack([rows[1:], rows[-1:]]).ravel()
+            return np.vstack([rows[n:]] + [rows[-1:]] * n).ravel()
 
         return (shift(w, self._block), shift(lam_x, self._block),
                 shift(lam_g, self._gblock))
@@ -692,5 +698,4 @@ class NonlinearMPCController(BaseController):
         state = dict(self.__dict__)
         for key in ("_solver", "_simulator", "_guess_step", "_estimator"):
             state.pop(key, None)
-        state["_nlp"] = None
         return state

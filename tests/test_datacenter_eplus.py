@@ -117,3 +117,14 @@ def test_compare_puts_both_plants_in_one_table():
     assert res.table["tvr"].notna().all()
     d = res.trajectories.groupby("plant")["d_L_west"].apply(np.asarray)
     np.testing.assert_array_equal(d["datacenter"][:96], d["datacenter-eplus"][:96])
+
+
+def test_parallel_episodes_in_processes_match_the_sequential_run():
+    from concurrent.futures import ProcessPoolExecutor
+    kwargs = dict(plant="datacenter-eplus", controllers=["rule-based", "pid"],
+                  scenarios=toolkit.Scenario(city="Sterling", days=1), progress=False)
+    seq = toolkit.compare(**kwargs)
+    with ProcessPoolExecutor(2) as pool:
+        par = toolkit.compare(**kwargs, executor=pool)
+    cols = ["controller", "daily_avg_power_kw", "tvr", "energy_kwh", "hvac_energy_kwh"]
+    assert seq.table[cols].equals(par.table[cols])

@@ -5,69 +5,78 @@ Every step, with the prediction model ``x⁺ = A x + B u + w_k`` and outputs
 ARX models, ``s = 1`` for instantaneous sensors read at the end of the step), the controller
 solves over the horizon ``k = 0..N-1`` (``N = horizon``, default 24 steps) ::
 
-    min   Σ_k  energy_weight · P_k / 1 kW                       (economic objective)
-             + comfort_weight · Σ_c (y_c,k - target_c)²         (comfort tracking)
+    min   Σ_k  energy_weight · P_k / (1 kW)                          economic objective
+             + comfort_weight · Σ_c ((y_c,k - target_c) / σ_c)²      comfort tracking
              + slack_weight · Σ_c s_c,k + slack_weight_sq · Σ_c s_c,k²
-             + move_weight · Σ_j (Δu_j,k / Δmax_j)²  + input_weight · Σ_j ((u_j,k - u_ref,j) / range_j)²
-    s.t.  low ≤ u_k ≤ high,  |u_k - u_{k-1}| ≤ Δmax  (u_{-1} = info["previous_action"])
-          lo_c + margin - s_c,k ≤ y_c,k ≤ hi_c - margin + s_c,k,   s ≥ 0
+             + move_weight · Σ_j (Δu_j,k / Δmax_j)² + input_weight · Σ_j ((u_j,k - u_ref,j) / range_j)²
+    s.t.  low ≤ u_k ≤ high,   |u_k - u_{k-1}| ≤ Δmax   (u_{-1} = info["previous_action"])
+          lo_c + m σ_c - σ_c s_c,k ≤ y_c,k ≤ hi_c - m σ_c + σ_c s_c,k,   s ≥ 0
 
 ``P_k`` is the sum of the plant's power observations (``P_ite + P_hvac`` on the data center,
-``P_fan + P_chw`` on the single zone) through the same linear model: the economic objective is
-the energy of a linearised power model. ``objective="tracking"`` replaces the first two lines by
+``P_fan + P_chw`` on the single zone) through the same linear model: the energy of a
+linearised power model. ``σ_c`` is the typical deviation of comfort output ``c`` (1 K, 1 °F,
+0.001 lb/lb: :data:`~controllers.estimators.UNIT_SCALE`), so a humidity limit can sit next to a
+temperature band; ``m`` is ``comfort_margin``. Comfort outputs with a set point are tracked,
+band-only ones are not. ``objective="tracking"`` replaces the first two lines by
 ``(y_t - r)ᵀ Q (y_t - r) + (u - u_ref)ᵀ R (u - u_ref)`` on the outputs ``track`` (the quadratic
 regulator whose unconstrained long-horizon solution is the discrete LQR).
 
 Defaults and why:
 
 - ``energy_weight`` 0.01 per kW per step and ``comfort_weight`` 0.5 per K² (°F² on the single
-  zone) per step: the paper's reward, ``exp(-½ (T - T*)²) - 1e-5 P``, expanded near the target.
-  On the data center most of the saving does not cost comfort: IT power falls with the inlet
-  temperature, so the MPC trades a colder supply against less flow at an unchanged zone
+  zone) per step: the paper's reward ``exp(-½ (T - T*)²) - 1e-5 P`` expanded near the target.
+  On the data center most of the saving costs no comfort: IT power falls with the inlet
+  temperature, so the MPC trades a colder supply for less flow at an unchanged zone
   temperature.
-- comfort band: the spec's, tightened by ``comfort_margin`` (0.5 K) as a soft constraint with
-  an L1 (100 per K per step) and a quadratic (1000 per K² per step) slack penalty, large
-  against any energy saving (1 K outside costs as much as 10 MW·step), so the band is held
-  whenever it can be and the QP is feasible whenever the inputs are.
+- comfort: the spec's band tightened by ``comfort_margin`` = 0.5 typical deviations (0.5 K) on
+  each side, soft, with an L1 (100 per K per step) and a quadratic (1000 per K² per step)
+  slack price: 1 K outside costs as much as 10 MW for a step, so the band holds whenever it
+  can, and the QP stays feasible whenever the inputs are.
 - ``move_weight`` 0.01 per (Δu/Δmax)²: a small price on moves that makes the economic optimum
   unique (the energy term is linear) and the plan smooth.
-- variables are deviations from the operating point scaled by the typical state deviation
-  (1 K, 1 °F, 0.001 lb/lb; data standard deviations for ARX) and by each input's range, so
-  OSQP sees a well-conditioned problem.
+- the decision variables are deviations from the operating point scaled by the typical state
+  deviation (data standard deviations for ARX) and by each input's range, so OSQP sees a
+  well-conditioned problem; OSQP tolerances 1e-4 in those units, no polishing.
 
 Model sources (``model_source``):
 
 - ``"linearization"`` (default): the plant's :class:`~plants.spec.PlantModel` with its
   unmeasured loads as constant states (:func:`~controllers.estimators.augment_with_loads`),
   linearised by :func:`~controllers.linearize.linearize` (exact zero-order hold; interval
-  averages where the sensors report them, ``averaged=True`` on the data center) at the nominal
-  point, at ``operating_point``, or, with ``operating_point="current"``, again every step at
-  the estimate, the previous action and the current disturbance. The state and the loads come
-  from the reduced-order observer or the Kalman filter (``estimator``,
+  averages where the sensors report them, ``averaged=True`` on the data center). By default
+  (``operating_point="current"``) it is relinearised every step at the estimate, the previous
+  action and the current disturbance: both plants are bilinear in the flow, and the economic
+  optimum lies far from the nominal point (the data center runs at 3-5 kg/s instead of 7), so a
+  fixed linearisation mispredicts the zone temperatures by tenths of a kelvin. ``None`` (or
+  ``"nominal"``), a mapping or ``(x, u, d)`` fix the point instead. The state and the loads
+  come from the reduced-order observer or the Kalman filter (``estimator``,
   :mod:`controllers.estimators`); the loads are held constant over the horizon, the measured
-  disturbances (weather, IT schedule) follow ``info["forecast"]``.
+  disturbances (weather, IT load schedule; ``To`` and ``Wo`` on the single zone) follow
+  ``info["forecast"]``.
 - ``"arx"``: a linear ARX model (:mod:`controllers.arx`) of the comfort and power observations,
-  needing no plant model (``needs_model`` is False, so it runs on ``datacenter-eplus``). Its
-  state is the measured history; a bias, the low-passed one-step prediction error
-  (``bias_gain``), is held over the horizon for offset-free tracking. The model comes from
-  ``identification_data`` (a rollout trajectory DataFrame, e.g. of
-  :func:`toolkit.calibration.random_safe_actions` played by
-  :class:`~toolkit.calibration.ReplayController`, or an :class:`~controllers.arx.ARXModel`);
-  without it the controller identifies online: for the first ``warmup_steps`` it plays a random
-  walk within the bounds and rate limits (``excitation`` × the rate limit per step), then fits
-  the ARX model on what it saw and switches to MPC. The QP is built at reset either way (the
-  model matrices are parameters when they are not known yet).
+  needing no plant model (``needs_model`` is False, so it runs on ``datacenter-eplus``); its
+  state is the measured history. The model comes from ``identification_data`` (a rollout
+  trajectory DataFrame, e.g. of :func:`toolkit.calibration.random_safe_actions` played by
+  :class:`~toolkit.calibration.ReplayController`, or a fitted
+  :class:`~controllers.arx.ARXModel`). Without it the controller identifies online: for the
+  first ``warmup_steps`` it plays a random walk within the bounds and rate limits
+  (``excitation`` × the rate limit per step), then fits the ARX model on what it saw and
+  switches to MPC; the QP is then built, once, at the end of the warm-up.
+
+Both sources add an output bias, the one-step prediction error low-passed with ``bias_gain``
+and held over the horizon (offset-free for what the model gets wrong; 0 disables it).
 
 Bad input. The QP is always feasible (soft comfort, and the previous action satisfies the
 input constraints), so an unreachable comfort band gives the *slack solution*: the plan that
-violates the band least. A step whose plan predicts leaving the true band by more than
-``slack_tolerance`` counts as a fallback (``"slack"``). When OSQP does not return a solution
-(status other than optimal / optimal_inaccurate, or a solver error) the controller plays the
-last solved plan shifted by the steps since it was solved (``"plan"``), or holds the previous
-action when it has none (``"hold"``), warns with the solver status and counts it. The counts are
-in :attr:`LinearMPCController.fallbacks`, the last status in ``last_status``, and every step's
-status, fallback, largest slack and solve time in ``log``. An uncontrollable linearisation is
-an error at ``reset`` (naming the modes), as an unobservable one is (by the estimator).
+leaves the band least. A step whose plan predicts leaving the true band by more than
+``slack_tolerance`` typical deviations counts as a fallback of kind ``"slack"`` (warned once
+per episode). When OSQP returns no solution (status other than optimal / optimal_inaccurate,
+or a solver error) the controller plays the last solved plan shifted by the steps since it was
+solved (``"plan"``), or holds the previous action when it has none (``"hold"``), and warns
+naming the solver status. The counts are in :attr:`LinearMPCController.fallbacks` and
+``fallback_counts``, the last status in ``last_status``, and every step's status, fallback,
+predicted excursion and solve time in ``log``. An uncontrollable linearisation is an error at
+``reset`` (naming the modes), as an unobservable one is (raised by the estimator).
 """
 from __future__ import annotations
 
@@ -129,7 +138,8 @@ class MPCProblem:
 
 
 def build_mpc_problem(nx, nu, ny, horizon, *, end_of_step, matrices=None, u_bounds=None,
-                      u_ref=None, comfort_rows=(), band=None, comfort_target=None, power_rows=(),
+                      u_ref=None, comfort_rows=(), band=None, comfort_scale=None,
+                      target_rows=(), target=None, target_scale=None, power_rows=(),
                       track_rows=(), track_target=None, objective="economic",
                       energy_weight=0.0, comfort_weight=0.0, slack_weight=0.0,
                       slack_weight_sq=0.0, move_weight=0.0, input_weight=0.0, Q=None, R=None,
@@ -155,8 +165,11 @@ def build_mpc_problem(nx, nu, ny, horizon, *, end_of_step, matrices=None, u_boun
         Outputs with a soft band.
     band : (numpy.ndarray, numpy.ndarray), optional
         Lower and upper soft limits of those outputs (margin applied), output units.
-    comfort_target : numpy.ndarray, optional
-        Targets of the comfort outputs (economic objective), output units.
+    comfort_scale : numpy.ndarray, optional
+        Typical deviation of each comfort output, its unit: slacks are in these units.
+    target_rows, target, target_scale : sequence of int, numpy.ndarray, numpy.ndarray
+        Economic objective: outputs tracked with ``comfort_weight``, their targets (output
+        units) and typical deviations (the error is weighed in these units).
     power_rows : sequence of int
         Outputs that are electric powers in W; their sum is priced.
     track_rows, track_target : sequence of int, numpy.ndarray
@@ -166,9 +179,9 @@ def build_mpc_problem(nx, nu, ny, horizon, *, end_of_step, matrices=None, u_boun
     energy_weight : float
         Per kW of total power per step.
     comfort_weight : float
-        Per (output unit)² of comfort tracking error per step.
+        Per squared comfort tracking error (in typical deviations) per step.
     slack_weight, slack_weight_sq : float
-        Per output unit and per (output unit)² of comfort slack per step.
+        Per typical deviation and per squared typical deviation of comfort slack per step.
     move_weight : float
         Per squared move relative to ``max_move``.
     input_weight : float
@@ -231,14 +244,19 @@ def build_mpc_problem(nx, nu, ny, horizon, *, end_of_step, matrices=None, u_boun
         nc = len(rows)
         S = cp.Variable((nc, N), nonneg=True, name="slack")
         lo, hi = (np.tile(np.asarray(b, float)[:, None], (1, N)) for b in band)
-        cons += [Y[rows, :] >= lo - S, Y[rows, :] <= hi + S]
+        sc = np.ones(nc) if comfort_scale is None else np.asarray(comfort_scale, float)
+        S_out = np.diag(sc) @ S
+        cons += [Y[rows, :] >= lo - S_out, Y[rows, :] <= hi + S_out]
         cost += slack_weight * cp.sum(S) + slack_weight_sq * cp.sum_squares(S)
     if objective == "economic":
         if len(power_rows) and energy_weight:
             cost += energy_weight / 1000.0 * cp.sum(Y[list(power_rows), :])
-        if len(comfort_rows) and comfort_weight:
-            ref = np.tile(np.asarray(comfort_target, float)[:, None], (1, N))
-            cost += comfort_weight * cp.sum_squares(Y[list(comfort_rows), :] - ref)
+        if len(target_rows) and comfort_weight:
+            nt = len(target_rows)
+            ref = np.tile(np.asarray(target, float)[:, None], (1, N))
+            ts = np.ones(nt) if target_scale is None else np.asarray(target_scale, float)
+            cost += comfort_weight * cp.sum_squares(
+                np.diag(1.0 / ts) @ (Y[list(target_rows), :] - ref))
     elif objective == "tracking":
         ref = np.tile(np.asarray(track_target, float)[:, None], (1, N))
         cost += cp.sum_squares(np.linalg.cholesky(Q).T @ (Y[list(track_rows), :] - ref))
@@ -266,10 +284,11 @@ class _LinearizationSource:
         self.nx = model.nx
         self.outputs = tuple(model.output_names)
         self.state_scale = typical_scale(model.state_units)
-        self.current = isinstance(ctrl.operating_point, str)
-        if self.current and ctrl.operating_point != "current":
-            raise ValueError(f"controller {ctrl.name!r}: operating_point must be None, "
-                             f"'current', a dict or (x, u, d); got {ctrl.operating_point!r}")
+        op = ctrl.operating_point
+        if isinstance(op, str) and op not in ("current", "nominal"):
+            raise ValueError(f"controller {ctrl.name!r}: operating_point must be 'current', "
+                             f"'nominal' (or None), a dict or (x, u, d); got {op!r}")
+        self.current = op == "current"
         self.varying = self.current
         x0, u0, d0 = self._operating_point()
         self._linearize(x0, np.asarray(self.loads.nominal, float), u0, d0)
@@ -280,7 +299,7 @@ class _LinearizationSource:
 
     def _operating_point(self):
         m, op, ctrl = self.model, self.ctrl.operating_point, self.ctrl
-        if op is None or self.current:
+        if op is None or isinstance(op, str):
             x, u, d = m.x0, m.u0, m.d0
         elif isinstance(op, dict):
             unknown = sorted(set(op) - {"x", "u", "d"})
@@ -379,9 +398,7 @@ class _ARXSource:
                         else (arx.output_names if arx is not None and arx.output_names
                               else default_arx_outputs(spec)))
         self._obs_idx = [spec.obs_index(n) for n in self.outputs]
-        self.bias = np.zeros(len(self.outputs))
         self._history = None
-        self._pred = None
         if arx is not None:
             self.set_model(arx)
 
@@ -426,8 +443,6 @@ class _ARXSource:
             a = self.arx
             self.seed_history([y] * a.na, [u_prev] * a.nb, [d_now] * max(a.nd_lags, 1))
             return
-        if self._pred is not None:
-            self.bias += self.ctrl.bias_gain * ((y - self._pred) - self.bias)
         a, h = self.arx, self._history
         h["y"] = ([y] + h["y"])[:a.na]
         h["u"] = ([u_prev] + h["u"])[:a.nb - 1]
@@ -445,18 +460,14 @@ class _ARXSource:
     def forcing(self, d_forecast):
         dd = self._d(d_forecast) - self.d0
         W = self.ss.offset + dd @ self.ss.E.T
-        V = self.ss.y0 + dd @ self.ss.F.T + self.bias
+        V = self.ss.y0 + dd @ self.ss.F.T
         return W, V
-
-    def remember_prediction(self, u, d_now):
-        """One-step prediction (without bias) of the coming observation, for the bias."""
-        self._pred = self.ss.output(self.xi(), u, self._d(d_now))
 
     def matrices(self):
         return self.ss.A, self.ss.B, self.ss.C, self.ss.D
 
     def estimates(self):
-        return {"bias": self.bias.copy()}
+        return {}
 
 
 def _orders(ctrl):
@@ -485,10 +496,10 @@ class LinearMPCController(BaseController):
         the single zone).
     model_source : {"linearization", "arx"}, optional
         Where the prediction model comes from (module docstring).
-    operating_point : None, "current", mapping or tuple, optional
-        Linearisation point: the model's nominal point (None, default), ``"current"`` (every
-        step at the estimate, previous action and disturbance), or ``{"x", "u", "d"}`` /
-        ``(x, u, d)`` in model units.
+    operating_point : "current", None, "nominal", mapping or tuple, optional
+        Linearisation point: ``"current"`` (default; every step at the estimate, the previous
+        action and the disturbance), the model's nominal point (None or ``"nominal"``), or
+        ``{"x", "u", "d"}`` / ``(x, u, d)`` in model units.
     estimator : {"observer", "kalman", None}, optional
         State and load estimator for the linearisation (default the reduced-order observer;
         None needs every state measured). Not used with ``"arx"``.
@@ -567,7 +578,7 @@ class LinearMPCController(BaseController):
     """
 
     name = "linear-mpc"
-    OPTIONS = {"horizon": 24, "model_source": "linearization", "operating_point": None,
+    OPTIONS = {"horizon": 24, "model_source": "linearization", "operating_point": "current",
                "estimator": "observer", "estimator_options": None,
                "identification_data": None, "arx_orders": (2, 2, 1), "arx_outputs": None,
                "arx_disturbances": None, "warmup_steps": None, "excitation": 0.5,
@@ -618,9 +629,12 @@ class LinearMPCController(BaseController):
         self._k = 0
         self._warned_slack = False
         self._d_prev = None
+        self._prediction = None
         self._warmup_data = {"y": [], "u": [], "d": []}
         # Online identification builds the QP once, when the warm-up ends.
-        self.mpc = self._build() if self.source.ready else None
+        self.mpc = None
+        if self.source.ready:
+            self._start()
         self.arx = getattr(self.source, "arx", None)
 
     def _check_weights(self):
@@ -631,8 +645,8 @@ class LinearMPCController(BaseController):
             if not (np.isscalar(v) and np.isfinite(v) and v >= 0):
                 raise ValueError(f"controller {self.name!r}: {key} must be a non-negative "
                                  f"number, got {v!r}")
-        if not 0 < float(self.bias_gain) <= 1:
-            raise ValueError(f"controller {self.name!r}: bias_gain must be in (0, 1], got "
+        if not 0 <= float(self.bias_gain) <= 1:
+            raise ValueError(f"controller {self.name!r}: bias_gain must be in [0, 1], got "
                              f"{self.bias_gain!r}")
         if self.objective not in ("economic", "tracking"):
             raise ValueError(f"controller {self.name!r}: objective must be 'economic' or "
@@ -665,9 +679,11 @@ class LinearMPCController(BaseController):
         true_hi = np.array([band[n][1] for n in band], float)
         if np.any(true_lo > true_hi):
             raise ValueError(f"controller {self.name!r}: comfort band {band} has low > high")
+        units = [spec.observation_units[spec.obs_index(n)] for n in band]
+        self._comfort_scale = typical_scale(units)
         # A margin wider than half the band shrinks it to its middle.
         half = 0.5 * (true_hi - true_lo)
-        margin = np.minimum(self.comfort_margin, half)
+        margin = np.minimum(self.comfort_margin * self._comfort_scale, half)
         self._band = (true_lo + margin, true_hi - margin)
         self._true_band = (true_lo, true_hi)
         self._power_rows = [outputs.index(n) for n in spec.power_observations if n in outputs]
@@ -682,16 +698,27 @@ class LinearMPCController(BaseController):
             raise ValueError(f"controller {self.name!r}: tracked outputs {unknown} are not "
                              f"modelled; the model has {list(outputs)}")
         self._track_rows = [outputs.index(n) for n in track]
-        names = track if self.objective == "tracking" else tuple(self._comfort)
+        if self.objective == "tracking":
+            names = track
+        else:
+            # Comfort outputs with a set point are tracked; band-only ones (a humidity limit,
+            # say) are not.
+            given = self.target if isinstance(self.target, dict) else {}
+            names = (tuple(self._comfort) if self.target is not None
+                     and not isinstance(self.target, dict)
+                     else tuple(n for n in self._comfort
+                                if n in given or n in spec.comfort_target))
+            self._track_rows = [outputs.index(n) for n in names]
         self._targets = self._target_values(spec, names)
+        self._target_scale = typical_scale(
+            [spec.observation_units[spec.obs_index(n)] for n in names])
         # The QP carries only the outputs it uses.
-        used = self._comfort_rows + self._power_rows
-        used += self._track_rows if self.objective == "tracking" else []
+        used = self._comfort_rows + self._power_rows + self._track_rows
         self._rows = sorted(set(used))
         local = {r: i for i, r in enumerate(self._rows)}
         self._local = {key: [local[r] for r in rows] for key, rows in
                        (("comfort", self._comfort_rows), ("power", self._power_rows),
-                        ("track", self._track_rows if self.objective == "tracking" else []))}
+                        ("track", self._track_rows))}
 
     def _target_values(self, spec, names):
         target = self.target
@@ -743,8 +770,11 @@ class LinearMPCController(BaseController):
             matrices=None if src.varying else self._scaled_matrices(),
             u_bounds=(lo, hi), u_ref=ref,
             comfort_rows=self._local["comfort"], band=self._band,
-            comfort_target=self._targets if self.objective == "economic" else None,
-            power_rows=self._local["power"], track_rows=self._local["track"],
+            comfort_scale=self._comfort_scale,
+            target_rows=self._local["track"] if self.objective == "economic" else (),
+            target=self._targets, target_scale=self._target_scale,
+            power_rows=self._local["power"],
+            track_rows=self._local["track"] if self.objective == "tracking" else (),
             track_target=self._targets if self.objective == "tracking" else None,
             objective=self.objective, energy_weight=self.energy_weight,
             comfort_weight=self.comfort_weight, slack_weight=self.slack_weight,
@@ -753,6 +783,16 @@ class LinearMPCController(BaseController):
         if not mpc.problem.is_dpp():
             raise RuntimeError(f"controller {self.name!r}: the MPC problem is not DPP")
         return mpc
+
+    def _start(self):
+        """Build the QP and zero the output bias: at reset, or when online
+        identification ends."""
+        src = self.source
+        self.mpc = self._build()
+        if not src.varying:
+            self._current_matrices = self._scaled_matrices()
+        self.bias = np.zeros(len(self._rows))
+        self._obs_rows = [self.spec.obs_index(src.outputs[r]) for r in self._rows]
 
     # ---------------------------------------------------------------- each step
     def act(self, obs, info):
@@ -766,13 +806,16 @@ class LinearMPCController(BaseController):
         if not self.source.ready and not self._collect(obs, prev, d_prev):
             return self._excite(prev, step)
         self.source.update(obs, prev, d_prev, d)
+        if self._prediction is not None:
+            # Offset-free correction: what the model got wrong last step, low-passed.
+            error = obs[self._obs_rows] - self._prediction
+            self.bias += self.bias_gain * error
         self._set_parameters(prev, self._forecast(info, d))
         t0 = time.perf_counter()
         status = self._solve()
         solve_ms = (time.perf_counter() - t0) * 1e3
         action, fallback, slack = self._decide(status, prev, step)
-        if isinstance(self.source, _ARXSource):
-            self.source.remember_prediction(action, d)
+        self._prediction = self._first_output(action)
         self.last_status = status
         stats = self.mpc.problem.solver_stats if status in SOLVED else None
         entry = {"step": step, "status": status, "fallback": fallback, "slack": slack,
@@ -782,8 +825,19 @@ class LinearMPCController(BaseController):
                  "iterations": stats.num_iters if stats else None,
                  "cost": self.mpc.problem.value if status in SOLVED else float("nan")}
         entry.update(self.source.estimates())
+        entry["bias"] = self.bias.copy()
         self.log.append(entry)
         return action
+
+    def _first_output(self, action):
+        """The model's prediction (bias included) of the observation this action produces."""
+        p, src = self.mpc.params, self.source
+        A, B, C, D = self._current_matrices
+        u = (action - src.u0) / self._input_scale
+        x = p["x_init"].value
+        if src.end_of_step:
+            x = A @ x + B @ u + p["W"].value[:, 0]
+        return C @ x + D @ u + p["V"].value[:, 0]
 
     def _forecast(self, info, d):
         """Disturbances over the horizon, (N, nd): ``info["forecast"]`` padded with its last
@@ -803,10 +857,11 @@ class LinearMPCController(BaseController):
             p["A"].value, p["B"].value, p["C"].value, p["D"].value = A, B, C, D
             for key, v in zip(("u_lo", "u_hi", "u_ref"), self._scaled_inputs()):
                 p[key].value = np.tile(v[:, None], (1, N))
+            self._current_matrices = (A, B, C, D)
         W, V = src.forcing(d_forecast)
         p["x_init"].value = src.state() / sx
         p["W"].value = (W / sx).T
-        p["V"].value = V[:, self._rows].T
+        p["V"].value = (V[:, self._rows] + self.bias).T
         p["u_prev"].value = (prev - src.u0) / su
 
     def _solve(self) -> str:
@@ -853,13 +908,14 @@ class LinearMPCController(BaseController):
         return np.clip(action, lo, hi), fallback, slack
 
     def _excursion(self) -> float:
-        """Largest predicted distance outside the true comfort band, output units."""
+        """Largest predicted distance outside the true comfort band, in typical deviations
+        (1 K, 1 °F, 0.001 lb/lb)."""
         if not self._comfort_rows:
             return 0.0
         Y = self.mpc.Y.value[self._local["comfort"]]
         lo, hi = self._true_band
         out = np.maximum(lo[:, None] - Y, 0.0) + np.maximum(Y - hi[:, None], 0.0)
-        return float(out.max())
+        return float((out / self._comfort_scale[:, None]).max())
 
     # ---------------------------------------------------- online identification
     def _collect(self, obs, prev, d_prev) -> bool:
@@ -885,7 +941,7 @@ class LinearMPCController(BaseController):
         # The last row is pushed by the regular update of this step.
         src.seed_history(y[:-1, idx], u[:-1], np.asarray(data["d"])[:-1])
         self.arx = arx
-        self.mpc = self._build()
+        self._start()
         return True
 
     def _excite(self, prev, step):

@@ -26,10 +26,14 @@ the end of the step on the single zone (:func:`~controllers.estimators.observati
 step; ``w_c`` = 100 (an exact L1 penalty: a violation of 1 K costs 100 × the whole plant's
 power for one step, far more than any saving) with a small quadratic part ``w_q`` = 1, and
 ``w_m`` = 1e-3 per (move / rate limit)². ``m`` (``comfort_margin``, 0.05 of the temperature
-unit) keeps the optimum, which lies *on* the band edge, from grazing it by round-off. No
+unit) keeps the optimum, which lies *on* the band edge, from grazing it by round-off.
+``output_limits`` adds soft limits on other outputs the same way (the plants have no
+physical limit on, e.g., the single zone's supply air, which the unconstrained oracle drives
+below freezing to save fan power: ``{"T2": (45.0, None)}`` keeps it where a chilled-water
+coil can take it). No
 terminal cost: on the data center the cheapest operation (coldest inlet air the band allows)
-is the same at every step, so the end of the horizon changes little (see the horizon figures
-in the README of issue 4's report).
+is the same at every step, so the end of the horizon hardly matters: two days in SF cost
+4091.26, 4091.24, 4091.20 and 4091.18 kWh with horizons of 8, 12, 24 and 48 steps.
 
 Discretisation of ``dx/dt = f(x, u, d)`` (``u`` and ``d`` held over each step, as the plants
 do), chosen by ``scheme``:
@@ -82,8 +86,10 @@ used up), limited to the bounds and rate limits; it counts ``fallbacks``, keeps 
 from ``act``. A comfort band the actuators cannot reach is not a failure: the slack absorbs
 it, the step is counted in ``slack_steps`` (first-step slack above 1e-3).
 
-Decision time is tens to hundreds of milliseconds (``log["solve_ms"]``, and the rollout's
-``decision_ms``).
+Decision time (``log["solve_ms"]``, and the rollout's ``decision_ms``), 2-core machine, data
+center, horizon 24: median 25-35 ms, p95 35-65 ms (about 9 ipopt iterations), the first cold
+solve 100-200 ms; the NLP is built in about 1 s at ``reset``. Single zone, horizon 30: median
+about 25-40 ms.
 """
 from __future__ import annotations
 
@@ -109,7 +115,7 @@ ACCEPTED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 _RK4_STEP_RATIO = 0.5       # target ρ·h of one RK4 sub-step (RK4 is stable to 2.78)
 _RK4_MAX_SUBSTEPS = 40      # beyond this the model counts as stiff: collocation
-_SLACK_REPORT = 1e-3        # first-step slack (temperature unit) counted in slack_steps
+_SLACK_REPORT = 1e-3        # first-step slack (typical units) counted in slack_steps
 
 
 def radau_coefficients(degree: int):
@@ -196,6 +202,12 @@ class NonlinearMPCController(BaseController):
         units (default 1e-3).
     comfort_margin : float, optional
         Back-off ``m`` from both band edges, temperature unit (default 0.05).
+    output_limits : dict, optional
+        Further soft limits ``{output name: (low, high)}`` (None: no bound), e.g.
+        ``{"T2": (40.0, None)}`` to keep the single zone's supply air above what a
+        chilled-water coil can reach; same timing, slack and weight as the comfort band, the
+        slack in the output's typical unit (:data:`~controllers.estimators.UNIT_SCALE`), no
+        margin.
     state_source : {"model", "observer", "kalman"}, optional
         Where the initial state of every problem comes from (module docstring).
     estimator_options : dict, optional
@@ -225,6 +237,12 @@ class NonlinearMPCController(BaseController):
         ``(horizon + 1, nx)``: its predicted state trajectory, model state units.
     scheme_, substeps_, horizon_ : str, int, int
         The discretisation and horizon in use (after ``reset``).
+    stiffness : float
+        ``ρT``: spectral radius of ``∂f/∂x`` times the step (what ``"auto"`` decided on).
+    soft_outputs : tuple of str
+        Outputs under soft limits: the comfort temperatures, then ``output_limits``.
+    reference_power : float
+        ``P_ref``, W.
     log : dict of list
         Per ``act``: ``"status"``, ``"iterations"``, ``"solve_ms"``, ``"fallback"`` (bool),
         ``"x_hat"``, ``"slack"`` (largest first-step slack), ``"prediction_error"`` (largest
@@ -238,7 +256,8 @@ class NonlinearMPCController(BaseController):
     OPTIONS = {"horizon": None, "scheme": "auto", "substeps": None, "degree": 3,
                "comfort_weight": 100.0, "comfort_quadratic": 1.0, "move_weight": 1e-3,
                "comfort_margin": 0.05, "state_source": "model", "estimator_options": None,
-               "max_iter": 200, "tol": 1e-6, "warm_start": True, "ipopt_options": None}
+               "output_limits": None, "max_iter": 200, "tol": 1e-6, "warm_start": True,
+               "ipopt_options": None}
 
     def __init__(self, **options):
         super().__init__(**options)
@@ -302,10 +321,19 @@ class NonlinearMPCController(BaseController):
                             else DEFAULT_HORIZON.get(spec.name, 24))
         self.forecast_steps = self.horizon_
         self.timing = observation_timing(spec)
-        self._comfort_out = [outputs.index(o) for o in spec.comfort_band]
         self._power_out = [outputs.index(o) for o in spec.power_observations]
-        self._comfort_state = [_state_read_by(model, o) for o in self._comfort_out]
-        self._band = np.array(list(spec.comfort_band.values()), float)
+        # Soft output constraints: the comfort band (with the margin), then output_limits.
+        limits = self._output_limits(spec, outputs)
+        soft = [(o, lo + self.comfort_margin, hi - self.comfort_margin)
+                for o, (lo, hi) in spec.comfort_band.items()] + limits
+        self.soft_outputs = tuple(o for o, _, _ in soft)
+        self._soft_out = [outputs.index(o) for o in self.soft_outputs]
+        self._soft_state = [_state_read_by(model, o) for o in self._soft_out]
+        self._soft_lo = np.array([lo for _, lo, _ in soft], float)
+        self._soft_hi = np.array([hi for _, _, hi in soft], float)
+        self._soft_scale = typical_scale([spec.observation_units[spec.obs_index(o)]
+                                          if o in spec.observation_names else ""
+                                          for o in self.soft_outputs])
         self._T = float(spec.control_interval) / float(model.time_unit)
         self._x_scale = typical_scale(model.state_units)
         width = spec.high - spec.low
@@ -320,6 +348,7 @@ class NonlinearMPCController(BaseController):
         self._build_simulator(model)
         self._x = None
         self._d_prev = None
+        self._predicted_end = None
         self._estimator = None
         if self.state_source != "model":
             self._estimator = make_estimator(self.state_source,
@@ -336,6 +365,32 @@ class NonlinearMPCController(BaseController):
         self._warm = None
         self.log = {"status": [], "iterations": [], "solve_ms": [], "fallback": [],
                     "x_hat": [], "slack": [], "prediction_error": []}
+
+    def _output_limits(self, spec, outputs):
+        """``output_limits`` as ``[(name, low, high)]`` (None → ∓inf), checked."""
+        limits = self.output_limits or {}
+        if not hasattr(limits, "items"):
+            raise TypeError(f"controller {self.name!r}: output_limits must map output names "
+                            "to (low, high)")
+        out = []
+        for o, bounds in limits.items():
+            if o not in outputs:
+                raise ValueError(f"controller {self.name!r}: output_limits names {o!r}, not an "
+                                 f"output of the model; outputs are {outputs}")
+            if o in spec.comfort_band:
+                raise ValueError(f"controller {self.name!r}: {o!r} already has the comfort "
+                                 "band; output_limits are for other outputs")
+            try:
+                lo, hi = (-np.inf if bounds[0] is None else float(bounds[0]),
+                          np.inf if bounds[1] is None else float(bounds[1]))
+            except (TypeError, ValueError, IndexError):
+                raise ValueError(f"controller {self.name!r}: output_limits[{o!r}] must be "
+                                 f"(low, high) with None for no bound, got {bounds!r}") from None
+            if np.isnan(lo) or np.isnan(hi) or not lo < hi:
+                raise ValueError(f"controller {self.name!r}: output_limits[{o!r}] needs "
+                                 f"low < high, got {bounds!r}")
+            out.append((o, lo, hi))
+        return out
 
     def _choose_scheme(self, spec, model):
         """``(scheme, substeps)`` from the options and the model's stiffness."""
@@ -359,7 +414,7 @@ class NonlinearMPCController(BaseController):
     def _build(self, spec, model):
         """The NLP, with decision variables blocked per step (for shifting warm starts)."""
         nx, nu, nd = model.nx, model.nu, model.nd
-        nc, N, M = len(self._comfort_out), self.horizon_, self.substeps_
+        nc, N, M = len(self._soft_out), self.horizon_, self.substeps_
         xs, us = ca.DM(self._x_scale), ca.DM(self._u_scale)
         h = self._T / M
         f, hfun = model.f, model.h
@@ -375,8 +430,7 @@ class NonlinearMPCController(BaseController):
         p_d = ca.SX.sym("d", nd, N)
         blocks, g_blocks = [], []
         J = 0
-        lo_band = ca.DM(self._band[:, 0] + self.comfort_margin)
-        hi_band = ca.DM(self._band[:, 1] - self.comfort_margin)
+        sscale = ca.DM(self._soft_scale)
         x_prev, u_prev = p_x0 * xs, p_u * us
         wc, wq, wm = self.comfort_weight, self.comfort_quadratic, self.move_weight
         mscale = ca.DM(self._move_scale)
@@ -394,16 +448,15 @@ class NonlinearMPCController(BaseController):
                 dyn, (x_end, y_avg, x_avg) = [], self._rk4(f, hfun, x_prev, U, d, h, M)
             dyn = ca.vertcat(*dyn, (x_end - X) / xs)
             if self.timing == "average":
-                y_comfort = ca.vertcat(*[y_avg[o] if i is None else x_avg[i]
-                                         for o, i in zip(self._comfort_out,
-                                                         self._comfort_state)])
+                y_soft = ca.vertcat(*[y_avg[o] if i is None else x_avg[i]
+                                      for o, i in zip(self._soft_out, self._soft_state)])
             else:
-                y_comfort = hfun(X, U, d)[self._comfort_out]
+                y_soft = hfun(X, U, d)[self._soft_out]
             power = ca.sum1(y_avg[self._power_out])
             move = (U - u_prev) / mscale
             J += power / self.reference_power
             J += wc * ca.sum1(S + wq * S ** 2) + wm * ca.sumsqr(move)
-            g_blocks.append(ca.vertcat(dyn, y_comfort + S, y_comfort - S,
+            g_blocks.append(ca.vertcat(dyn, y_soft + sscale * S, y_soft - sscale * S,
                                        move[self._limited.tolist()]))
             blocks.append(ca.vertcat(U_t, S, K_t, X_t))
             x_prev, u_prev = X, U
@@ -421,10 +474,8 @@ class NonlinearMPCController(BaseController):
         ndyn = nk + nx
         nl = len(self._limited)
         lim = np.ones(nl)       # moves are scaled by the rate limits: |move| <= 1
-        lbg = np.concatenate([np.zeros(ndyn), np.asarray(lo_band).ravel(), np.full(nc, -inf),
-                              -lim])
-        ubg = np.concatenate([np.zeros(ndyn), np.full(nc, inf), np.asarray(hi_band).ravel(),
-                              lim])
+        lbg = np.concatenate([np.zeros(ndyn), self._soft_lo, np.full(nc, -inf), -lim])
+        ubg = np.concatenate([np.zeros(ndyn), np.full(nc, inf), self._soft_hi, lim])
         self._lbw, self._ubw = np.tile(lbw, N), np.tile(ubw, N)
         self._lbg, self._ubg = np.tile(lbg, N), np.tile(ubg, N)
         opts = {"print_time": False, "error_on_fail": False,
@@ -536,7 +587,7 @@ class NonlinearMPCController(BaseController):
             if self.timing == "end" and len(self._measured) == self.model.nx:
                 x = self._x.copy()          # every state is measured: no prediction needed
                 predicted = None
-                if finite_obs:
+                if finite_obs and self._predicted_end is not None:
                     error = float(np.max(np.abs(obs[self._sensors] - self._predicted_end)))
             else:
                 x, avg = self.simulate_step(self._x, u_prev, self._d_prev)

@@ -237,3 +237,16 @@ def test_single_zone_protocol_with_the_observer():
     _assert_safe(env.plant_spec, actions)
     assert ctrl.fallbacks == 0
     assert np.all(np.abs(ctrl.log["x_hat"][-1][1] - env.state[1]) < 0.1)
+
+
+def test_output_limits_are_soft_constraints_on_other_outputs():
+    env = plants.make("single-zone", days=0.1)
+    ctrl = NonlinearMPCController(horizon=10, output_limits={"T2": (45.0, None)})
+    _drive(env, ctrl, 12)
+    assert ctrl.soft_outputs == ("T3", "T2") and ctrl.fallbacks == 0
+    assert np.all(ctrl.predicted_states[1:, 0] > 45.0 - 0.05)
+    for bad, err in (({"T9": (0, 1)}, ValueError), ({"T3": (60, 80)}, ValueError),
+                     ({"T2": (50, 40)}, ValueError), ({"T2": 3}, ValueError),
+                     ([("T2", (0, 1))], TypeError)):
+        with pytest.raises(err):
+            NonlinearMPCController(output_limits=bad).reset(env.plant_spec, env.model(), 0)

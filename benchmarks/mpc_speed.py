@@ -1,0 +1,160 @@
+"""Per-step solve time of the linear MPC (warm versus cold start) and of the nonlinear oracle.
+
+Measured on the data center (SF, from 1 January) in closed loop, horizon 24 steps:
+
+- **warm**: what ``linear-mpc`` does every step, ``problem.solve(solver=cp.OSQP,
+  warm_start=True)`` on the QP built once at reset (new parameter values only);
+- **cold**: right after each warm solve, the *same* QP solved again with ``warm_start=False``:
+  cvxpy sets up a fresh OSQP solver (new factorisation, no initial iterate). Both see the same
+  parameter values, so the comparison is per QP. (The cold solve leaves its solver in cvxpy's
+  cache; the next warm solve starts from that solution of the same QP, which is what the warm
+  solve itself would have left there.)
+- **rebuilt**: every 16th step, a new cvxpy problem is built and solved once: what a
+  controller that did not keep its problem would pay (canonicalisation included).
+- ``act``: the controller's whole decision as :func:`toolkit.rollout` times it (estimator,
+  relinearisation, parameter update and solve).
+- the nonlinear oracle (``controllers.nonlinear_mpc.NonlinearMPCController``, "nonlinear-mpc")
+  when it exists: its ``act`` time over a shorter run.
+
+"solve" is the wall time of ``problem.solve`` (cvxpy's parameter mapping, OSQP, unpacking);
+"osqp" the solver's own time. Target: linear MPC warm median ≤ 5 ms on the 2-core machine.
+Timings depend on what else the machine runs; the script prints the load average.
+
+Usage::
+
+    python benchmarks/mpc_speed.py                    # 2 days, horizon 24
+    python benchmarks/mpc_speed.py --days 7 --operating-point nominal
+"""
+from __future__ import annotations
+
+import os
+
+# Small matrices: one BLAS thread, set before numpy is imported.
+os.environ["OPENBLAS_NUM_THREADS"] = "1"
+
+import argparse              # noqa: E402
+import importlib             # noqa: E402
+import time                  # noqa: E402
+import warnings              # noqa: E402
+
+import cvxpy as cp           # noqa: E402
+import numpy as np           # noqa: E402
+
+import toolkit               # noqa: E402
+from controllers.linear_mpc import DEFAULT_SOLVER_OPTIONS, LinearMPCController  # noqa: E402
+
+TARGET_MS = 5.0
+
+
+class _TimedMPC(LinearMPCController):
+    """linear-mpc that also times a cold solve and, now and then, a rebuilt problem."""
+
+    rebuild_every = 16
+
+    def reset(self, spec, model=None, seed=None):
+        super().reset(spec, model, seed)
+        self.times = {"warm": [], "warm_osqp": [], "warm_iter": [], "cold": [],
+                      "cold_osqp": [], "cold_iter": [], "rebuilt": []}
+
+    def _solve(self):
+        options = dict(DEFAULT_SOLVER_OPTIONS, **(self.solver_options or {}))
+        prob = self.mpc.problem
+        t0 = time.perf_counter()
+        status = super()._solve()
+        self.times["warm"].append(time.perf_counter() - t0)
+        self._record("warm", prob)
+        x = self.mpc.U.value.copy() if self.mpc.U.value is not None else None
+        t0 = time.perf_counter()
+        prob.solve(solver=cp.OSQP, warm_start=False, **options)
+        self.times["cold"].append(time.perf_counter() - t0)
+        self._record("cold", prob)
+        if self._k % self.rebuild_every == 1:
+            saved = self.mpc
+            t0 = time.perf_counter()
+            fresh = self._build()
+            for key, param in fresh.params.items():
+                param.value = saved.params[key].value
+            fresh.problem.solve(solver=cp.OSQP, warm_start=False, **options)
+            self.times["rebuilt"].append(time.perf_counter() - t0)
+            self.mpc = saved
+        # Restore the warm solution as the controller's answer (same QP, same tolerance).
+        if x is not None:
+            self.mpc.U.value = x
+        return status
+
+    def _record(self, kind, prob):
+        stats = prob.solver_stats
+        self.times[f"{kind}_osqp"].append(stats.solve_time or float("nan"))
+        self.times[f"{kind}_iter"].append(stats.num_iters or 0)
+
+
+def _ms(values):
+    v = np.asarray(values, float) * 1e3
+    return float(np.median(v)), float(np.percentile(v, 95))
+
+
+def linear(days: float, horizon: int, operating_point):
+    opts = {"horizon": horizon}
+    if operating_point is not None:
+        opts["operating_point"] = None if operating_point == "nominal" else operating_point
+    ctrl = _TimedMPC(**opts)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        result = toolkit.rollout("datacenter", ctrl, toolkit.Scenario(city="SF", days=days))
+    t = ctrl.times
+    # The first step's cold solve is the same for both; the median keeps it out.
+    rows = [("linear warm (solve)", *_ms(t["warm"]), np.median(t["warm_iter"])),
+            ("linear warm (osqp)", *_ms(t["warm_osqp"]), np.median(t["warm_iter"])),
+            ("linear cold (solve)", *_ms(t["cold"]), np.median(t["cold_iter"])),
+            ("linear cold (osqp)", *_ms(t["cold_osqp"]), np.median(t["cold_iter"])),
+            ("linear rebuilt problem", *_ms(t["rebuilt"]), float("nan")),
+            ("linear act (whole decision)",
+             *_ms(result.trajectory["decision_ms"].to_numpy() / 1e3), float("nan"))]
+    return rows, len(t["warm"]), ctrl
+
+
+def nonlinear(days: float):
+    try:
+        module = importlib.import_module("controllers.nonlinear_mpc")
+        cls = getattr(module, "NonlinearMPCController")
+    except (ImportError, AttributeError) as exc:
+        return None, f"nonlinear oracle: controllers/nonlinear_mpc.py with " \
+                     f"NonlinearMPCController is missing ({type(exc).__name__}: {exc})"
+    ctrl = cls()
+    result = toolkit.rollout("datacenter", ctrl, toolkit.Scenario(city="SF", days=days))
+    ms = result.trajectory["decision_ms"].to_numpy()
+    return ("nonlinear oracle act", float(np.median(ms)), float(np.percentile(ms, 95)),
+            float("nan")), f"nonlinear oracle: {len(ms)} steps ({days:g} days)"
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--days", type=float, default=2.0, help="linear MPC run, days")
+    parser.add_argument("--horizon", type=int, default=24, help="steps (default 24)")
+    parser.add_argument("--operating-point", choices=("current", "nominal"), default=None,
+                        help="linearisation point (default: the controller's default)")
+    parser.add_argument("--nonlinear-days", type=float, default=0.5,
+                        help="nonlinear oracle run, days (default 0.5)")
+    args = parser.parse_args(argv)
+    print(f"load average before: {os.getloadavg()[0]:.2f} (2-core machine: ~0 means idle)")
+    rows, n, ctrl = linear(args.days, args.horizon, args.operating_point)
+    print(f"linear-mpc on datacenter SF, {args.days:g} days = {n} steps, horizon "
+          f"{args.horizon}, operating_point={ctrl.operating_point!r}, "
+          f"cvxpy {cp.__version__}, OSQP settings {DEFAULT_SOLVER_OPTIONS}")
+    extra, note = nonlinear(args.nonlinear_days)
+    if extra is not None:
+        rows.append(extra)
+    print(f"{'':30s} {'median ms':>10s} {'p95 ms':>10s} {'iters':>7s}")
+    for name, med, p95, it in rows:
+        its = "" if np.isnan(it) else f"{it:7.0f}"
+        print(f"{name:30s} {med:10.2f} {p95:10.2f} {its:>7s}")
+    print(note if extra is None else note)
+    warm = rows[0][1]
+    verdict = "PASS" if warm <= TARGET_MS else "FAIL"
+    print(f"target: linear MPC warm median <= {TARGET_MS:g} ms: {verdict} ({warm:.2f} ms)")
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

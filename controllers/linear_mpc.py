@@ -29,9 +29,11 @@ Defaults and why:
   temperature, so the MPC trades a colder supply for less flow at an unchanged zone
   temperature.
 - comfort: the spec's band tightened by ``comfort_margin`` = 0.5 typical deviations (0.5 K) on
-  each side, soft, with an L1 (100 per K per step) and a quadratic (1000 per K² per step)
-  slack price: 1 K outside costs as much as 10 MW for a step, so the band holds whenever it
-  can, and the QP stays feasible whenever the inputs are.
+  each side, soft, with an L1 (10 per K per step) and a quadratic (10 per K² per step) slack
+  price: 1 K outside costs as much as 2 MW for a step (the whole data center draws 0.1 MW),
+  so the band holds whenever it can, and the QP stays feasible whenever the inputs are.
+  Larger prices buy nothing and cost OSQP convergence: at 100 and 1000 a plan with several
+  kelvin of slack (the state far outside the band) took over 20 000 iterations.
 - ``move_weight`` 0.01 per (Δu/Δmax)²: a small price on moves that makes the economic optimum
   unique (the energy term is linear) and the plan smooth.
 - the decision variables are deviations from the operating point scaled by the typical state
@@ -59,9 +61,11 @@ Model sources (``model_source``):
   trajectory DataFrame, e.g. of :func:`toolkit.calibration.random_safe_actions` played by
   :class:`~toolkit.calibration.ReplayController`, or a fitted
   :class:`~controllers.arx.ARXModel`). Without it the controller identifies online: for the
-  first ``warmup_steps`` it plays a random walk within the bounds and rate limits
-  (``excitation`` × the rate limit per step), then fits the ARX model on what it saw and
-  switches to MPC; the QP is then built, once, at the end of the warm-up.
+  first ``warmup_steps`` it plays a random walk within the bounds and rate limits (moves of
+  up to ``excitation`` × the rate limit, pulled back towards the plant's nominal action by
+  10 % of the distance per step so that it does not wander off), then fits the ARX model on
+  what it saw and switches to MPC; the QP is then built, once, at the end of the warm-up.
+  Expect comfort violations during the warm-up.
 
 Both sources add an output bias, the one-step prediction error low-passed with ``bias_gain``
 and held over the horizon (offset-free for what the model gets wrong; 0 disables it).
@@ -530,7 +534,8 @@ class LinearMPCController(BaseController):
     comfort_weight : float, optional
         Per squared comfort-target deviation per step, 1/(temperature unit)² (default 0.5).
     slack_weight, slack_weight_sq : float, optional
-        Comfort slack penalties per unit and per unit² per step (defaults 100 and 1000).
+        Comfort slack prices per typical deviation and per squared typical deviation per step
+        (defaults 10 and 10).
     move_weight : float, optional
         Per squared move relative to the rate limit (default 0.01).
     input_weight : float, optional
@@ -583,7 +588,7 @@ class LinearMPCController(BaseController):
                "identification_data": None, "arx_orders": (2, 2, 1), "arx_outputs": None,
                "arx_disturbances": None, "warmup_steps": None, "excitation": 0.5,
                "bias_gain": 0.3, "objective": "economic", "energy_weight": 0.01,
-               "comfort_weight": 0.5, "slack_weight": 100.0, "slack_weight_sq": 1000.0,
+               "comfort_weight": 0.5, "slack_weight": 10.0, "slack_weight_sq": 10.0,
                "move_weight": 0.01, "input_weight": 0.0, "comfort_band": None,
                "comfort_margin": 0.5, "slack_tolerance": 0.01, "target": None,
                "track": None, "Q": None, "R": None, "solver_options": None,
@@ -950,10 +955,12 @@ class LinearMPCController(BaseController):
         step_size = np.where(np.isfinite(spec.max_change), spec.max_change,
                              0.05 * self._input_scale)
         move = self.rng.uniform(-1.0, 1.0, spec.n_act) * self.excitation * step_size
+        pull = 0.1 * (np.asarray(spec.nominal_action, float) - prev)
+        action = prev + np.clip(move + pull, -spec.max_change, spec.max_change)
         self.last_status = "warmup"
         self.log.append({"step": step, "status": "warmup", "fallback": None, "slack": 0.0,
                          "solve_ms": 0.0, "cost": float("nan")})
-        return np.clip(prev + move, spec.low, spec.high)
+        return np.clip(action, spec.low, spec.high)
 
     def _warmup_length(self, nd):
         if self.warmup_steps is not None:

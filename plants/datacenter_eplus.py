@@ -102,6 +102,9 @@ def prepare_model(source: dict, start_day: int, days: int) -> dict:
         control["run_simulation_for_sizing_periods"] = "No"
         control["run_simulation_for_weather_file_run_periods"] = "Yes"
     model["Timestep"] = {"Timestep 1": {"number_of_timesteps_per_hour": 4}}
+    # One HVAC step per 15-min zone step: the controller acts every 15 minutes, and EnergyPlus's
+    # adaptive sub-stepping under a changing CPU load tripled the run time for ~0.1 K.
+    model["ConvergenceLimits"] = {"ConvergenceLimits 1": {"minimum_system_timestep": 15}}
     for key in ("Output:Variable", "Output:Meter", "Output:Meter:MeterFileOnly",
                 "Output:Table:SummaryReports", "Output:Table:Monthly", "Output:SQLite",
                 "Output:VariableDictionary", "Output:Surfaces:Drawing"):
@@ -175,14 +178,15 @@ class _Simulation:
         self.api.runtime.set_console_output_status(self.state, False)
         self.stopping = threading.Event()
         self.handles = None
+        self.in_run_period = False
         self.step = -1              # zone timestep being simulated (-1: before the first)
-        self.clock = None
         self.action = None
         self.sums = np.zeros(len(_VARIABLES))
         self.hours = 0.0
         ex, rt, st = self.api.exchange, self.api.runtime, self.state
         for name, key in _VARIABLES:
             ex.request_variable(st, name, key)
+        rt.callback_begin_zone_timestep_before_init_heat_balance(st, self._on_zone_timestep_begin)
         rt.callback_after_predictor_after_hvac_managers(st, self._on_predictor)
         rt.callback_end_system_timestep_after_hvac_reporting(st, self._on_system_timestep)
         rt.callback_end_zone_timestep_after_zone_reporting(st, self._on_zone_timestep)
@@ -253,9 +257,13 @@ class _Simulation:
             self.events.put(("done", None))
 
     def _ready(self, state) -> bool:
+        """In the weather-file run period, past warm-up (callbacks also fire during sizing)."""
+        if self.in_run_period:
+            return not self.stopping.is_set()
         ex = self.api.exchange
-        return (not self.stopping.is_set() and ex.api_data_fully_ready(state)
-                and not ex.warmup_flag(state) and ex.kind_of_sim(state) == _RUN_PERIOD_WEATHER)
+        self.in_run_period = bool(ex.api_data_fully_ready(state) and not ex.warmup_flag(state)
+                                  and ex.kind_of_sim(state) == _RUN_PERIOD_WEATHER)
+        return self.in_run_period and not self.stopping.is_set()
 
     def _bind(self, state) -> None:
         """Look up every handle once; a missing one is an error naming it."""
@@ -299,55 +307,60 @@ class _Simulation:
                                   "drives: " + "; ".join(missing))
         self.handles = {"variables": variables, "nodes": nodes, "mixed": mixed,
                         "fans": fans, "schedule": schedule}
+        # The raw ctypes entry points: the documented wrappers re-check their arguments'
+        # types on every call, which cost more than EnergyPlus itself over a year of steps.
+        self._get = ex.api.getVariableValue
+        self._set = ex.api.setActuatorValue
 
     def _read(self, state) -> np.ndarray:
-        ex = self.api.exchange
-        return np.array([ex.get_variable_value(state, h) for h in self.handles["variables"]])
+        get = self._get
+        return np.array([get(state, h) for h in self.handles["variables"]])
 
-    def _on_predictor(self, state) -> None:
+    def _on_zone_timestep_begin(self, state) -> None:
+        """Take the next action before the heat balance, so this step's IT gains follow it."""
         if not self._ready(state):
             return
         try:
-            ex = self.api.exchange
             if self.handles is None:
                 self._bind(state)
-            clock = (ex.day_of_year(state), ex.hour(state), ex.zone_time_step_number(state))
-            if clock != self.clock:           # the first system timestep of a zone timestep
-                self.clock = clock
-                if self.step < 0:
-                    values = self._read(state)
-                    self.events.put(("obs", self._observation(values)))
-                self.step += 1
-                if self.step >= self.n_steps:
-                    self.stopping.set()
-                    self.api.runtime.stop_simulation(state)
-                    return
-                action = self.actions.get(timeout=self.timeout)
-                if action is None or self.stopping.is_set():
-                    return
-                self.action = action
-                self.sums[:] = 0.0
-                self.hours = 0.0
-                ex.set_actuator_value(state, self.handles["schedule"],
-                                      float(self.loading[self.step]))
-            self._apply(state)
+            if self.step < 0:
+                self.events.put(("obs", self._observation(self._read(state))))
+            self.step += 1
+            if self.step >= self.n_steps:
+                self.stopping.set()
+                self.api.runtime.stop_simulation(state)
+                return
+            action = self.actions.get(timeout=self.timeout)
+            if action is None or self.stopping.is_set():
+                return
+            self.action = action
+            self.sums[:] = 0.0
+            self.hours = 0.0
+            set_ = self._set
+            set_(state, self.handles["schedule"], float(self.loading[self.step]))
+            for i in range(2):      # fan flows persist; node set points do not (see below)
+                set_(state, self.handles["fans"][i], float(action[2 + i]))
         except queue.Empty:
             self._fail(TimeoutError(f"no action for zone timestep {self.step} within "
                                     f"{self.timeout:g} s"), state)
         except Exception as exc:
             self._fail(exc, state)
 
-    def _apply(self, state) -> None:
-        """Write the current action; again every system timestep, or set-point managers win."""
-        ex = self.api.exchange
-        values = self._read(state)
-        for i in range(2):
-            setpoint, flow = float(self.action[i]), float(self.action[2 + i])
-            for h in self.handles["nodes"][i]:
-                ex.set_actuator_value(state, h, setpoint)
-            fan_rise = values[5 + i] / max(flow * _AIR_CP, 1e-6)
-            ex.set_actuator_value(state, self.handles["mixed"][i], setpoint - fan_rise)
-            ex.set_actuator_value(state, self.handles["fans"][i], flow)
+    def _on_predictor(self, state) -> None:
+        """Write the supply set points: set-point managers overwrite them every system step."""
+        if self.action is None or not self._ready(state):
+            return
+        try:
+            get, set_ = self._get, self._set
+            variables = self.handles["variables"]
+            for i in range(2):
+                setpoint, flow = float(self.action[i]), float(self.action[2 + i])
+                for h in self.handles["nodes"][i]:
+                    set_(state, h, setpoint)
+                fan_rise = get(state, variables[5 + i]) / max(flow * _AIR_CP, 1e-6)
+                set_(state, self.handles["mixed"][i], setpoint - fan_rise)
+        except Exception as exc:
+            self._fail(exc, state)
 
     def _on_system_timestep(self, state) -> None:
         if self.step < 0 or self.action is None or not self._ready(state):

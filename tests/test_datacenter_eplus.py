@@ -128,3 +128,13 @@ def test_parallel_episodes_in_processes_match_the_sequential_run():
         par = toolkit.compare(**kwargs, executor=pool)
     cols = ["controller", "daily_avg_power_kw", "tvr", "energy_kwh", "hvac_energy_kwh"]
     assert seq.table[cols].equals(par.table[cols])
+
+
+def test_it_power_follows_the_cpu_loading_of_the_same_step():
+    traj = toolkit.rollout("datacenter-eplus", __import__("controllers").make("rule-based"),
+                           toolkit.Scenario(city="SF", days=1, seed=4)).trajectory
+    dp = np.diff(traj["P_ite"].to_numpy())
+    dl = np.diff(traj["d_L_west"].to_numpy())
+    same_step = np.corrcoef(dp, dl)[0, 1]
+    one_late = np.corrcoef(dp[1:], dl[:-1])[0, 1]
+    assert same_step > 0.9 and same_step > one_late

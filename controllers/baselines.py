@@ -57,7 +57,7 @@ class RuleBasedController(ConstantController):
 
     def reset(self, spec, model=None, seed=None):
         if self.action is None:
-            default = RULE_BASED_DEFAULTS.get(spec.name, spec.nominal_action)
+            default = RULE_BASED_DEFAULTS.get(spec.family, spec.nominal_action)
             self._action = self._vector_option(default, spec.n_act, "action")
             super(ConstantController, self).reset(spec, model, seed)
         else:

@@ -71,7 +71,7 @@ UNIT_SCALE = {"degC": 1.0, "degF": 1.0, "K": 1.0, "lb/lb": 1e-3, "kg/kg": 1e-3}
 
 def observation_timing(spec) -> str:
     """``"average"`` or ``"end"`` for a plant spec (see :data:`OBSERVATION_TIMING`)."""
-    return OBSERVATION_TIMING.get(spec.name, "end")
+    return OBSERVATION_TIMING.get(spec.family, "end")
 
 
 def typical_scale(units) -> np.ndarray:

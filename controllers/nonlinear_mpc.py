@@ -318,7 +318,7 @@ class NonlinearMPCController(BaseController):
             raise ValueError(f"controller {name!r}: the model of plant {spec.name!r} has no "
                              f"outputs {missing}")
         self.horizon_ = int(self.horizon if self.horizon is not None
-                            else DEFAULT_HORIZON.get(spec.name, 24))
+                            else DEFAULT_HORIZON.get(spec.family, 24))
         self.forecast_steps = self.horizon_
         self.timing = observation_timing(spec)
         self._power_out = [outputs.index(o) for o in spec.power_observations]

@@ -55,7 +55,7 @@ class PIDController(BaseController):
         super().reset(spec, model, seed)
         if not spec.control_loops:
             raise ValueError(f"plant {spec.name!r} declares no control loops for PID")
-        defaults = PID_DEFAULTS.get(spec.name, {"kp": 1.0, "ki": 0.1, "kd": 0.0,
+        defaults = PID_DEFAULTS.get(spec.family, {"kp": 1.0, "ki": 0.1, "kd": 0.0,
                                                 "fixed": (None,) * spec.n_act})
         n = len(spec.control_loops)
         self._y = np.array([spec.obs_index(o) for o, _, _ in spec.control_loops])

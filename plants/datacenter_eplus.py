@@ -415,7 +415,8 @@ class DataCenterEplusPlant(DataCenterPlant):
     """
 
     plant_spec = replace(DataCenterPlant.plant_spec, name="datacenter-eplus",
-                         description="two-zone data center on EnergyPlus 25.2")
+                         description="two-zone data center on EnergyPlus 25.2",
+                         family="datacenter")
     has_model = False
     _OPTIONS = ("city", "weather", "days", "start_day", "load_noise", "model",
                 "step_timeout", "keep_output")

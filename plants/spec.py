@@ -63,6 +63,9 @@ class PlantSpec:
         steady state, -1 when it lowers it.
     description : str
         One line for tables and plots.
+    family : str
+        Plants of one family are the same building on different simulators and share
+        controller defaults (tuning, rule values); default: the name.
     """
 
     name: str
@@ -82,6 +85,7 @@ class PlantSpec:
     reference_power: str | None = None
     control_loops: tuple = ()
     description: str = ""
+    family: str = ""
 
     def __post_init__(self):
         n_obs, n_act = len(self.observation_names), len(self.action_names)
@@ -90,6 +94,7 @@ class PlantSpec:
                         ("action_max_change", n_act)):
             object.__setattr__(self, attr, _as_tuple(getattr(self, attr), attr, n))
         object.__setattr__(self, "observation_names", tuple(self.observation_names))
+        object.__setattr__(self, "family", self.family or self.name)
         object.__setattr__(self, "action_names", tuple(self.action_names))
         if not self.nominal_action:
             mid = tuple((lo + hi) / 2 for lo, hi in zip(self.action_low, self.action_high))

@@ -132,3 +132,18 @@ def test_pid_integral_does_not_wind_up_against_a_bound():
     ctrl._target[:] = 30.0
     a = ctrl.act(obs, info)
     assert np.all(a[:2] > spec.low[:2])
+
+
+def test_plants_of_one_family_get_the_same_controller_defaults():
+    a = plants.plant_class("datacenter").plant_spec
+    b = plants.plant_class("datacenter-eplus").plant_spec
+    assert a.family == b.family == "datacenter"
+    for name in ("rule-based", "pid"):
+        obs = np.array([10.0, 24.5, 24.0, 1e5, 3e3])
+        info = {"previous_action": np.array(a.nominal_action)}
+        actions = []
+        for spec in (a, b):
+            ctrl = controllers.make(name)
+            ctrl.reset(spec, None, 0)
+            actions.append(ctrl.act(obs, info))
+        np.testing.assert_array_equal(actions[0], actions[1])

@@ -124,9 +124,10 @@ class MPCProblem:
         DPP-compliant: ``problem.is_dpp()`` is True, so each solve only maps new parameter
         values into OSQP's data.
     params : dict of str to cvxpy.Parameter
-        ``x_init`` (nx), ``W`` (nx, N) state forcing, ``V`` (ny, N) output offsets, ``u_prev``
-        (nu), ``u_lo``/``u_hi`` (nu, N) bounds, ``u_ref`` (nu); with ``varying`` also ``A``,
-        ``B``, ``C``, ``D``. All in scaled deviation units (module docstring).
+        ``x_init`` (nx), ``W`` (nx, N) state forcing, ``V`` (ny, N) output offsets and
+        ``u_prev`` (nu); when the model varies also ``A``, ``B``, ``C``, ``D`` and the input
+        bounds and reference ``u_lo``, ``u_hi``, ``u_ref`` (nu, N). States and inputs in scaled
+        deviation units (module docstring), outputs in their own units.
     X, U, S : cvxpy.Variable
         States (nx, N+1), inputs (nu, N), comfort slacks (nc, N) (None without a band).
     Y : cvxpy.Expression
@@ -191,7 +192,8 @@ def build_mpc_problem(nx, nu, ny, horizon, *, end_of_step, matrices=None, u_boun
     input_weight : float
         Per squared scaled input deviation from ``u_ref``.
     Q, R : numpy.ndarray, optional
-        Tracking weights on the tracked outputs (1/output unit²) and on the scaled inputs.
+        Tracking weights (symmetric, positive semi-definite) on the tracked outputs
+        (1/output unit²) and on the scaled inputs.
     max_move : numpy.ndarray
         Scaled rate limit per input (``inf`` for none).
 
@@ -263,21 +265,32 @@ def build_mpc_problem(nx, nu, ny, horizon, *, end_of_step, matrices=None, u_boun
                 np.diag(1.0 / ts) @ (Y[list(target_rows), :] - ref))
     elif objective == "tracking":
         ref = np.tile(np.asarray(track_target, float)[:, None], (1, N))
-        cost += cp.sum_squares(np.linalg.cholesky(Q).T @ (Y[list(track_rows), :] - ref))
-        cost += cp.sum_squares(np.linalg.cholesky(R).T @ U_dev)
+        cost += cp.sum_squares(_root(Q) @ (Y[list(track_rows), :] - ref))
+        cost += cp.sum_squares(_root(R) @ U_dev)
     else:
         raise ValueError(f"objective must be 'economic' or 'tracking', got {objective!r}")
     problem = cp.Problem(cp.Minimize(cost), cons)
     return MPCProblem(problem=problem, params=p, X=X, U=U, S=S, Y=Y)
 
 
+def _root(M):
+    """``L`` with ``Lᵀ L = M`` for a symmetric positive semi-definite ``M``."""
+    w, V = np.linalg.eigh(0.5 * (M + M.T))
+    if w.min() < -1e-12 * max(abs(w).max(), 1.0):
+        raise ValueError(f"weight matrix is not positive semi-definite (eigenvalues {w})")
+    return np.sqrt(np.clip(w, 0.0, None))[:, None] * V.T
+
+
 # ------------------------------------------------------------------ model sources
 
 
 class _LinearizationSource:
-    """The plant model with its loads, linearised; state and loads from an estimator."""
+    """The plant model with its loads, linearised; state and loads from an estimator.
 
-    varying_default = False
+    Both sources offer ``outputs``, ``nx``, ``state_scale``, ``u0``, ``end_of_step``,
+    ``varying``, ``ready``, ``update(obs, u_prev, d_prev, d_now)``, ``state()`` (deviation from
+    ``x0``), ``forcing(d_forecast)``, ``matrices()`` and ``estimates()``.
+    """
 
     def __init__(self, ctrl, spec, model):
         self.ctrl, self.spec, self.model = ctrl, spec, model
@@ -390,7 +403,7 @@ class _LinearizationSource:
 
 
 class _ARXSource:
-    """An ARX model in state-space form; state from the measured history, plus a bias."""
+    """An ARX model in state-space form; the state is the measured history."""
 
     varying = False
 
@@ -398,9 +411,8 @@ class _ARXSource:
         self.ctrl, self.spec = ctrl, spec
         self.end_of_step = False                 # y_k depends on u_k: the averaged form
         self.ready = False
-        self.outputs = (tuple(ctrl.arx_outputs) if ctrl.arx_outputs is not None
-                        else (arx.output_names if arx is not None and arx.output_names
-                              else default_arx_outputs(spec)))
+        self.outputs = (arx.output_names if arx is not None and arx.output_names
+                        else ctrl._arx_outputs(spec))
         self._obs_idx = [spec.obs_index(n) for n in self.outputs]
         self._history = None
         if arx is not None:
@@ -525,8 +537,8 @@ class LinearMPCController(BaseController):
         Online identification: the random walk's largest move per step as a fraction of the
         rate limit (default 0.5).
     bias_gain : float, optional
-        ARX source: gain of the low-pass filter on the one-step prediction error, per step in
-        (0, 1] (default 0.3).
+        Gain of the low-pass filter that turns the one-step prediction error into the output
+        bias held over the horizon, per step in [0, 1] (default 0.3; 0: no bias).
     objective : {"economic", "tracking"}, optional
         Cost (module docstring); default ``"economic"``.
     energy_weight : float, optional
@@ -542,19 +554,23 @@ class LinearMPCController(BaseController):
         Per squared input deviation from the operating point relative to its range
         (default 0).
     comfort_band : mapping, optional
-        ``{observation: (low, high)}`` replacing the spec's band (output units).
+        ``{observation: (low, high)}`` replacing the spec's band (output units); may add
+        band-only outputs, e.g. ``{"T3": (69, 73), "W3": (0, 0.0115)}`` on the single zone.
     comfort_margin : float, optional
-        Tightening of the soft band on each side, output units (default 0.5).
+        Tightening of the soft band on each side, in typical deviations (1 K, 1 °F,
+        0.001 lb/lb; default 0.5), at most half the band.
     slack_tolerance : float, optional
         Predicted excursion beyond the true band above which a step counts as a slack
-        fallback, output units (default 0.01).
+        fallback, in typical deviations (default 0.01).
     target : mapping or sequence, optional
         Comfort (or tracked) targets; default the spec's comfort target.
     track : sequence of str, optional
         Tracked outputs for ``objective="tracking"``; default the comfort temperatures.
     Q, R : array_like, optional
-        Tracking weights: on the tracked outputs (1/unit²) and on the inputs (1/input unit²);
-        defaults ``comfort_weight`` and Bryson's rule with a quarter of each input's range.
+        Tracking weights (weights or positive semi-definite matrices): on the tracked outputs
+        (1/unit²) and on the inputs' deviation from the model's nominal input
+        (1/input unit²); defaults ``comfort_weight`` and Bryson's rule with a quarter of each
+        input's range.
     solver_options : dict, optional
         OSQP settings passed to ``problem.solve`` (default :data:`DEFAULT_SOLVER_OPTIONS`).
     warm_start : bool, optional
@@ -572,8 +588,10 @@ class LinearMPCController(BaseController):
         Solver status of the last step (``"warmup"`` while identifying online).
     log : list of dict
         Per step: ``step``, ``status``, ``fallback`` (None or the kind), ``slack`` (largest
-        predicted excursion beyond the true band, output units), ``solve_ms``, ``cost`` and
-        the estimates (``x_hat``, ``load_hat``; ARX: ``bias``).
+        predicted excursion beyond the true band, typical deviations), ``solve_ms`` (wall time
+        of ``problem.solve``), ``osqp_ms`` and ``iterations`` (OSQP's own), ``cost``,
+        ``bias`` (output bias of the modelled outputs in use) and, for the linearisation,
+        the estimates ``x_hat`` (state units) and ``load_hat`` (load units).
     plan : numpy.ndarray
         The last solved input plan (N, nu), action units.
     controllability : RankReport
@@ -607,6 +625,7 @@ class LinearMPCController(BaseController):
             raise ValueError(f"controller {self.name!r}: horizon must be a positive integer, "
                              f"got {self.horizon!r}")
         self.horizon = int(self.horizon)
+        self._check_weights()
         self.forecast_steps = self.horizon
         # Only the linearisation needs the plant's equations (EnergyPlus has none).
         self.needs_model = self.model_source == "linearization"
@@ -617,7 +636,6 @@ class LinearMPCController(BaseController):
     # ------------------------------------------------------------------- set-up
     def reset(self, spec, model=None, seed=None):
         super().reset(spec, model, seed)
-        self._check_weights()
         self._input_scale = spec.high - spec.low
         if self.model_source == "linearization":
             self.source = _LinearizationSource(self, spec, model)
@@ -668,7 +686,18 @@ class LinearMPCController(BaseController):
         if isinstance(data, ARXModel):
             return data
         na, nb, nl = _orders(self)
-        return arx_from_trajectory(data, spec, self.arx_outputs, na, nb, nl)
+        return arx_from_trajectory(data, spec, self._arx_outputs(spec), na, nb, nl)
+
+    def _arx_outputs(self, spec):
+        """The ARX outputs: ``arx_outputs``, else the comfort outputs (of ``comfort_band``
+        when given), the tracked ones and the power observations."""
+        if self.arx_outputs is not None:
+            return tuple(self.arx_outputs)
+        if self.comfort_band is None and self.track is None:
+            return default_arx_outputs(spec)
+        names = list(spec.comfort_band if self.comfort_band is None else self.comfort_band)
+        names += [n for n in (self.track or ()) if n not in names]
+        return tuple(names) + tuple(p for p in spec.power_observations if p not in names)
 
     def _setup_outputs(self, spec):
         """Comfort, power and tracked rows of the modelled outputs, targets and band."""

@@ -57,6 +57,11 @@ class Eager:
         pass
 
 
+def test_rollout_takes_a_controller_name():
+    res = toolkit.rollout("datacenter", "pid", DAY)
+    assert res.controller == "pid" and len(res.trajectory) == 96
+
+
 def test_rollout_never_lets_an_action_past_the_limits():
     res = toolkit.rollout("datacenter", Eager(), DAY)
     traj = res.trajectory

@@ -14,6 +14,7 @@ from typing import Any, Callable
 import numpy as np
 import pandas as pd
 
+import controllers as controller_registry
 import plants
 from controllers.base import BaseController
 from plants.spec import PlantSpec, Transition
@@ -87,8 +88,9 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     ----------
     plant : str or callable
         Plant name or factory (see :func:`build_plant`).
-    controller : Controller
-        Any object following :class:`controllers.Controller`.
+    controller : Controller or str
+        Any object following :class:`controllers.Controller` (used as it is, so a learner
+        keeps what it learned), or a registry name.
     scenario : Scenario, optional
         Default ``Scenario()`` (the plant's default weather, 7 days, seed 0).
     progress : callable, optional
@@ -110,6 +112,8 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
         message names the controller, scenario and step.
     """
     scenario = scenario or Scenario()
+    if isinstance(controller, str):
+        controller = controller_registry.make(controller)
     name = label or getattr(controller, "name", type(controller).__name__)
     where = f"controller {name!r} on scenario {scenario.name!r}"
     start_wall = time.perf_counter()

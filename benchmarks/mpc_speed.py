@@ -12,7 +12,8 @@ Measured on the data center (SF, from 1 January) in closed loop, horizon 24 step
 - **rebuilt**: every 16th step, a new cvxpy problem is built and solved once: what a
   controller that did not keep its problem would pay (canonicalisation included).
 - ``act``: the controller's whole decision as :func:`toolkit.rollout` times it (estimator,
-  relinearisation, parameter update and solve).
+  relinearisation, parameter update and the warm solve; the extra cold and rebuilt solves
+  of this benchmark are taken out).
 - the nonlinear oracle (``controllers.nonlinear_mpc.NonlinearMPCController``, "nonlinear-mpc")
   when it exists: its ``act`` time over a shorter run.
 
@@ -54,7 +55,7 @@ class _TimedMPC(LinearMPCController):
     def reset(self, spec, model=None, seed=None):
         super().reset(spec, model, seed)
         self.times = {"warm": [], "warm_osqp": [], "warm_iter": [], "cold": [],
-                      "cold_osqp": [], "cold_iter": [], "rebuilt": []}
+                      "cold_osqp": [], "cold_iter": [], "rebuilt": [], "extra": []}
 
     def _solve(self):
         options = dict(DEFAULT_SOLVER_OPTIONS, **(self.solver_options or {}))
@@ -68,6 +69,7 @@ class _TimedMPC(LinearMPCController):
         prob.solve(solver=cp.OSQP, warm_start=False, **options)
         self.times["cold"].append(time.perf_counter() - t0)
         self._record("cold", prob)
+        extra = self.times["cold"][-1]
         if self._k % self.rebuild_every == 1:
             saved = self.mpc
             t0 = time.perf_counter()
@@ -76,7 +78,9 @@ class _TimedMPC(LinearMPCController):
                 param.value = saved.params[key].value
             fresh.problem.solve(solver=cp.OSQP, warm_start=False, **options)
             self.times["rebuilt"].append(time.perf_counter() - t0)
+            extra += self.times["rebuilt"][-1]
             self.mpc = saved
+        self.times["extra"].append(extra)      # not part of the controller's own decision
         # Restore the warm solution as the controller's answer (same QP, same tolerance).
         if x is not None:
             self.mpc.U.value = x
@@ -102,14 +106,13 @@ def linear(days: float, horizon: int, operating_point):
         warnings.simplefilter("ignore", RuntimeWarning)
         result = toolkit.rollout("datacenter", ctrl, toolkit.Scenario(city="SF", days=days))
     t = ctrl.times
-    # The first step's cold solve is the same for both; the median keeps it out.
+    act = result.trajectory["decision_ms"].to_numpy() / 1e3 - np.asarray(t["extra"])
     rows = [("linear warm (solve)", *_ms(t["warm"]), np.median(t["warm_iter"])),
             ("linear warm (osqp)", *_ms(t["warm_osqp"]), np.median(t["warm_iter"])),
             ("linear cold (solve)", *_ms(t["cold"]), np.median(t["cold_iter"])),
             ("linear cold (osqp)", *_ms(t["cold_osqp"]), np.median(t["cold_iter"])),
             ("linear rebuilt problem", *_ms(t["rebuilt"]), float("nan")),
-            ("linear act (whole decision)",
-             *_ms(result.trajectory["decision_ms"].to_numpy() / 1e3), float("nan"))]
+            ("linear act (whole decision)", *_ms(act), float("nan"))]
     return rows, len(t["warm"]), ctrl
 
 
@@ -148,7 +151,7 @@ def main(argv=None):
     for name, med, p95, it in rows:
         its = "" if np.isnan(it) else f"{it:7.0f}"
         print(f"{name:30s} {med:10.2f} {p95:10.2f} {its:>7s}")
-    print(note if extra is None else note)
+    print(note)
     warm = rows[0][1]
     verdict = "PASS" if warm <= TARGET_MS else "FAIL"
     print(f"target: linear MPC warm median <= {TARGET_MS:g} ms: {verdict} ({warm:.2f} ms)")

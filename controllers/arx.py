@@ -4,7 +4,8 @@ What a user has on a real building (and on EnergyPlus, which exposes no equation
 sensor readings, actuator commands and the measured weather: :func:`fit_arx` turns such a log
 into a multi-output ARX model ::
 
-    y_k = c + Σ_{i=1..na} A_i y_{k-i} + Σ_{j=0..nb-1} B_j u_{k-j} + Σ_{l=0..nd_lags-1} E_l d_{k-l}
+    y_k = c + Σ_{i=1..na} A_i y_{k-i} + Σ_{j=0..nb-1} B_j u_{k-j}
+            + Σ_{l=0..nd_lags-1} E_l d_{k-l}
 
 by one least-squares solve (``numpy.linalg.lstsq``) on regressors scaled to unit standard
 deviation. The input and disturbance lags start at 0 because of how :func:`toolkit.rollout`
@@ -34,8 +35,8 @@ from .linearize import DiscreteLinearModel
 __all__ = ["ARXModel", "fit_arx", "arx_from_trajectory", "default_arx_outputs",
            "UNMEASURED_DISTURBANCES"]
 
-#: Disturbances of each plant that no sensor of a real installation reads; the ARX fit leaves
-#: them out by default (the linearisation route estimates them as loads instead).
+#: Disturbances of each plant family that no sensor of a real installation reads; the ARX fit
+#: leaves them out by default (the linearisation route estimates them as loads instead).
 UNMEASURED_DISTURBANCES = {"single-zone": ("Qo", "Mo")}
 
 
@@ -204,7 +205,8 @@ class ARXModel:
         return self.ny * self.na + self.nu * (self.nb - 1) + self.nd * max(self.nd_lags - 1, 0)
 
     def to_state_space(self, u0=None, d0=None) -> DiscreteLinearModel:
-        """The model as ``ξ⁺ = x0 + offset + A δξ + B δu + E δd``, ``y = y0 + C δξ + D δu + F δd``.
+        """The model as ``ξ⁺ = x0 + offset + A δξ + B δu + E δd`` and
+        ``y = y0 + C δξ + D δu + F δd`` (deviations from ``x0``, ``u0``, ``d0``).
 
         The state ``ξ_k`` stacks the regressor history (module docstring); the outputs are
         ``y_k`` with ``u_k`` and ``d_k`` fed through (``D = B_0``, ``F = E_0``), like the
@@ -350,7 +352,8 @@ def fit_arx(y, u, d=None, na: int = 2, nb: int = 2, nd_lags: int = 1, *,
     Notes
     -----
     Each regressor is centred and scaled to unit standard deviation before the solve (powers
-    in W next to temperatures in °C), then the coefficients are mapped back. The fit is the
+    in W next to temperatures in °C), then the coefficients are mapped back; regressors that
+    do not vary get coefficient 0 (the intercept holds their effect). The fit is the
     equation-error (one-step) fit: unbiased for noise-free data or white equation noise.
     """
     na, nb, nd_lags = _check_orders(na, nb, nd_lags)
@@ -363,10 +366,16 @@ def fit_arx(y, u, d=None, na: int = 2, nb: int = 2, nd_lags: int = 1, *,
                          f"{n_par} usable rows, the data give {len(target)}")
     mean = phi.mean(axis=0) if intercept else np.zeros(phi.shape[1])
     scale = _std(phi)
-    theta_s, *_ = np.linalg.lstsq((phi - mean) / scale, target - (target.mean(axis=0)
-                                                                   if intercept else 0.0),
+    # A regressor that does not vary (outdoor air held constant, say) carries nothing the
+    # intercept does not; left in, its rounding noise would get a huge coefficient.
+    varies = phi.std(axis=0) > 1e-9 * (np.abs(phi).max(axis=0) + 1e-300)
+    if not intercept:
+        varies |= np.any(phi != 0, axis=0)
+    theta = np.zeros((phi.shape[1], y.shape[1]))
+    theta_s, *_ = np.linalg.lstsq((phi[:, varies] - mean[varies]) / scale[varies],
+                                  target - (target.mean(axis=0) if intercept else 0.0),
                                   rcond=None)
-    theta = theta_s / scale[:, None]
+    theta[varies] = theta_s / scale[varies, None]
     c = (target.mean(axis=0) - mean @ theta) if intercept else np.zeros(y.shape[1])
     ny, nu, nd = y.shape[1], u.shape[1], d.shape[1]
     i = 0
@@ -410,7 +419,7 @@ def arx_from_trajectory(traj, spec, outputs=None, na: int = 2, nb: int = 2,
         Orders, see :func:`fit_arx`.
     disturbances : sequence of str, optional
         Disturbance names (without ``d_``) to use; default every ``d_`` column except the
-        plant's :data:`UNMEASURED_DISTURBANCES`.
+        plant family's :data:`UNMEASURED_DISTURBANCES`.
 
     Returns
     -------
@@ -424,7 +433,7 @@ def arx_from_trajectory(traj, spec, outputs=None, na: int = 2, nb: int = 2,
         raise ValueError(f"trajectory lacks columns {missing} for plant {spec.name!r}")
     all_d = [c[2:] for c in traj.columns if c.startswith("d_")]
     if disturbances is None:
-        skip = UNMEASURED_DISTURBANCES.get(spec.name, ())
+        skip = UNMEASURED_DISTURBANCES.get(spec.family, ())
         disturbances = [n for n in all_d if n not in skip]
     unknown = [n for n in disturbances if n not in all_d]
     if unknown:

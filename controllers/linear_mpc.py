@@ -8,7 +8,8 @@ solves over the horizon ``k = 0..N-1`` (``N = horizon``, default 24 steps) ::
     min   Σ_k  energy_weight · P_k / (1 kW)                          economic objective
              + comfort_weight · Σ_c ((y_c,k - target_c) / σ_c)²      comfort tracking
              + slack_weight · Σ_c s_c,k + slack_weight_sq · Σ_c s_c,k²
-             + move_weight · Σ_j (Δu_j,k / Δmax_j)² + input_weight · Σ_j ((u_j,k - u_ref,j) / range_j)²
+             + move_weight · Σ_j (Δu_j,k / Δmax_j)²
+             + input_weight · Σ_j ((u_j,k - u_ref,j) / range_j)²
     s.t.  low ≤ u_k ≤ high,   |u_k - u_{k-1}| ≤ Δmax   (u_{-1} = info["previous_action"])
           lo_c + m σ_c - σ_c s_c,k ≤ y_c,k ≤ hi_c - m σ_c + σ_c s_c,k,   s ≥ 0
 
@@ -34,8 +35,9 @@ Defaults and why:
   so the band holds whenever it can, and the QP stays feasible whenever the inputs are.
   Larger prices buy nothing and cost OSQP convergence: at 100 and 1000 a plan with several
   kelvin of slack (the state far outside the band) took over 20 000 iterations.
-- ``move_weight`` 0.01 per (Δu/Δmax)²: a small price on moves that makes the economic optimum
-  unique (the energy term is linear) and the plan smooth.
+- ``move_weight`` 0.1 per (Δu/Δmax)²: a small price on moves that makes the economic optimum
+  unique (the energy term is linear), the plan smooth and the loop more tolerant of model
+  error (on EnergyPlus with an ARX model it narrows the ±1 K cycling seen at 0.01).
 - the decision variables are deviations from the operating point scaled by the typical state
   deviation (data standard deviations for ARX) and by each input's range, so OSQP sees a
   well-conditioned problem; OSQP tolerances 1e-4 in those units, no polishing.
@@ -61,14 +63,16 @@ Model sources (``model_source``):
   trajectory DataFrame, e.g. of :func:`toolkit.calibration.random_safe_actions` played by
   :class:`~toolkit.calibration.ReplayController`, or a fitted
   :class:`~controllers.arx.ARXModel`). Without it the controller identifies online: for the
-  first ``warmup_steps`` it plays a random walk within the bounds and rate limits (moves of
-  up to ``excitation`` × the rate limit, pulled back towards the plant's nominal action by
-  10 % of the distance per step so that it does not wander off), then fits the ARX model on
-  what it saw and switches to MPC; the QP is then built, once, at the end of the warm-up.
-  Expect comfort violations during the warm-up.
+  first ``warmup_steps`` it runs the plant's PID (:mod:`controllers.pid`) with a dither on
+  every input (a zero-mean random walk of steps up to ``excitation`` × the rate limit), within
+  the bounds and rate limits, so the zone stays near its set point while the data excite the
+  model; then it fits the ARX model on what it saw and switches to MPC. The QP is built, once,
+  at the end of the warm-up.
 
-Both sources add an output bias, the one-step prediction error low-passed with ``bias_gain``
-and held over the horizon (offset-free for what the model gets wrong; 0 disables it).
+Both sources add a bias, the one-step prediction error low-passed with ``bias_gain`` and held
+over the horizon (offset-free for what the model gets wrong; 0 disables it): an output
+disturbance for the linearisation (whose state comes from the estimator), an equation error
+for the ARX model (it also enters the predicted output history, as a measured output would).
 
 Bad input. The QP is always feasible (soft comfort, and the previous action satisfies the
 input constraints), so an unreachable comfort band gives the *slack solution*: the plan that
@@ -94,11 +98,13 @@ import osqp
 
 from .arx import ARXModel, arx_from_trajectory, default_arx_outputs, fit_arx
 from .base import BaseController
+from .pid import PIDController
 from .estimators import (augment_with_loads, default_loads, make_estimator,
                          observation_timing, typical_scale)
 from .linearize import controllability, linearize, sensor_outputs
 
-__all__ = ["LinearMPCController", "MPCProblem", "build_mpc_problem", "SOLVED"]
+__all__ = ["LinearMPCController", "MPCProblem", "build_mpc_problem", "SOLVED",
+           "DEFAULT_SOLVER_OPTIONS"]
 
 #: cvxpy statuses whose solution is used.
 SOLVED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
@@ -125,13 +131,12 @@ class MPCProblem:
         values into OSQP's data.
     params : dict of str to cvxpy.Parameter
         ``x_init`` (nx), ``W`` (nx, N) state forcing, ``V`` (ny, N) output offsets and
-        ``u_prev`` (nu); when the model varies also ``A``, ``B``, ``C``, ``D`` and the input
-        bounds and reference ``u_lo``, ``u_hi``, ``u_ref`` (nu, N). States and inputs in scaled
-        deviation units (module docstring), outputs in their own units.
+        ``u_prev`` (nu); when the model varies also ``A``, ``B``, ``C``, ``D``. States and
+        inputs in scaled deviation units (module docstring), outputs in their own units.
     X, U, S : cvxpy.Variable
         States (nx, N+1), inputs (nu, N), comfort slacks (nc, N) (None without a band).
     Y : cvxpy.Expression
-        Outputs (ny, N) in their own units.
+        The modelled outputs in use (ny, N), in their own units.
     """
 
     problem: cp.Problem
@@ -160,12 +165,11 @@ def build_mpc_problem(nx, nu, ny, horizon, *, end_of_step, matrices=None, u_boun
     end_of_step : bool
         Outputs read the state at the end of each step (``x_{k+1}``) instead of its start.
     matrices : tuple of numpy.ndarray, optional
-        Fixed scaled ``(A, B, C, D)``; None makes them parameters (relinearised every step),
-        and the input bounds and reference with them.
-    u_bounds : (numpy.ndarray, numpy.ndarray), optional
-        With ``matrices``: the scaled input bounds (nu each).
-    u_ref : numpy.ndarray, optional
-        With ``matrices``: the scaled reference input of ``input_weight`` and ``R``.
+        Fixed scaled ``(A, B, C, D)``; None makes them parameters (relinearised every step).
+    u_bounds : (numpy.ndarray, numpy.ndarray)
+        The scaled input bounds (nu each).
+    u_ref : numpy.ndarray
+        The scaled reference input of ``input_weight`` and ``R``.
     comfort_rows : sequence of int
         Outputs with a soft band.
     band : (numpy.ndarray, numpy.ndarray), optional
@@ -211,16 +215,12 @@ def build_mpc_problem(nx, nu, ny, horizon, *, end_of_step, matrices=None, u_boun
          "u_prev": cp.Parameter(nu, name="u_prev")}
     if matrices is None:
         p.update(A=cp.Parameter((nx, nx), name="A"), B=cp.Parameter((nx, nu), name="B"),
-                 C=cp.Parameter((ny, nx), name="C"), D=cp.Parameter((ny, nu), name="D"),
-                 u_lo=cp.Parameter((nu, N), name="u_lo"),
-                 u_hi=cp.Parameter((nu, N), name="u_hi"),
-                 u_ref=cp.Parameter((nu, N), name="u_ref"))
+                 C=cp.Parameter((ny, nx), name="C"), D=cp.Parameter((ny, nu), name="D"))
         A, B, C, D = p["A"], p["B"], p["C"], p["D"]
-        U_lo, U_hi, U_ref = p["u_lo"], p["u_hi"], p["u_ref"]
     else:
         A, B, C, D = matrices
-        U_lo, U_hi, U_ref = (np.tile(np.asarray(v, float)[:, None], (1, N))
-                             for v in (*u_bounds, u_ref))
+    U_lo, U_hi, U_ref = (np.tile(np.asarray(v, float)[:, None], (1, N))
+                         for v in (*u_bounds, u_ref))
     Xy = X[:, 1:] if end_of_step else X[:, :-1]
     Y = C @ Xy + D @ U + p["V"]
     cons = [X[:, 0] == p["x_init"], X[:, 1:] == A @ X[:, :-1] + B @ U + p["W"],
@@ -231,10 +231,12 @@ def build_mpc_problem(nx, nu, ny, horizon, *, end_of_step, matrices=None, u_boun
     dU0 = U[:, 0] - p["u_prev"]
     dU = U[:, 1:] - U[:, :-1]
     if limited.size:
+        # Two linear inequalities each: cp.abs would add an epigraph variable per entry.
         lim = max_move[limited]
-        cons += [cp.abs(dU0[limited]) <= lim]
+        cons += [dU0[limited] <= lim, dU0[limited] >= -lim]
         if N > 1:
-            cons += [cp.abs(dU[limited, :]) <= np.tile(lim[:, None], (1, N - 1))]
+            lim_k = np.tile(lim[:, None], (1, N - 1))
+            cons += [dU[limited, :] <= lim_k, dU[limited, :] >= -lim_k]
     cost = 0
     if move_weight:
         cost += move_weight * cp.sum_squares(cp.multiply(1.0 / move_scale, dU0))
@@ -335,7 +337,12 @@ class _LinearizationSource:
         lin = linearize(self.aug, np.concatenate([x0, ell0]), u0, d0,
                         self.spec.control_interval, averaged=self.timing == "average")
         self.lin = lin
-        self.x0, self.ell0, self.u0, self.d0 = x0, ell0, u0, d0
+        # The decision variables stay relative to the first point's input (``u0``), so that
+        # the bounds are constants of the QP; a relinearisation at another input
+        # (``u_lin``) shifts the forcing instead.
+        self.x0, self.ell0, self.u_lin, self.d0 = x0, ell0, u0, d0
+        if not hasattr(self, "u0"):
+            self.u0 = u0
         self.A, self.B = lin.A[:nx, :nx], lin.B[:nx]
         self.E, self.G, self.offset = lin.E[:nx], lin.A[:nx, nx:], lin.offset[:nx]
         self.C, self.Cl = lin.C[:, :nx], lin.C[:, nx:]
@@ -391,12 +398,17 @@ class _LinearizationSource:
         """State forcing ``w_k`` (N, nx) and output offsets ``v_k`` (N, ny), physical units."""
         dd = d_forecast - self.d0
         dl = self.ell - self.ell0
-        W = self.offset + dd @ self.E.T + self.G @ dl
-        V = self.y0 + dd @ self.F.T + self.Cl @ dl
+        du = self.u0 - self.u_lin
+        W = self.offset + dd @ self.E.T + self.G @ dl + self.B @ du
+        V = self.y0 + dd @ self.F.T + self.Cl @ dl + self.D @ du
         return W, V
 
     def matrices(self):
         return self.A, self.B, self.C, self.D
+
+    def bias_forcing(self, bias, rows):
+        """The bias is an output disturbance here: it does not enter the state."""
+        return np.zeros(self.nx)
 
     def estimates(self):
         return {"x_hat": self.x_hat.copy(), "load_hat": self.ell.copy()}
@@ -482,6 +494,13 @@ class _ARXSource:
     def matrices(self):
         return self.ss.A, self.ss.B, self.ss.C, self.ss.D
 
+    def bias_forcing(self, bias, rows):
+        """The bias is an equation error of the ARX model: it enters the newest output block
+        of the history as well, so the predicted outputs feed it back as measured ones do."""
+        w = np.zeros(self.nx)
+        w[list(rows)] = bias
+        return w
+
     def estimates(self):
         return {}
 
@@ -525,7 +544,9 @@ class LinearMPCController(BaseController):
         ARX source: a rollout trajectory to fit on (:func:`~controllers.arx.arx_from_trajectory`)
         or a fitted model. None: identify online over ``warmup_steps``.
     arx_orders : tuple of int, optional
-        ``(na, nb, nd_lags)`` of the fit (default ``(2, 2, 1)``).
+        ``(na, nb, nd_lags)`` of the fit (default ``(2, 3, 2)``: two output lags, inputs at
+        lags 0-2 and disturbances at lags 0-1; a second-order zone with interval-average
+        sensors has exactly this form, and EnergyPlus answers a move one step later).
     arx_outputs : sequence of str, optional
         Modelled observations; default the comfort temperatures and the power observations.
     arx_disturbances : sequence of int, optional
@@ -534,8 +555,9 @@ class LinearMPCController(BaseController):
         Online identification: steps of excitation before the fit; default ten times the
         number of coefficients per output.
     excitation : float, optional
-        Online identification: the random walk's largest move per step as a fraction of the
-        rate limit (default 0.5).
+        Online identification: the dither's largest step as a fraction of each input's rate
+        limit (default 0.25: the zones stay within about 2 K of their set points on both
+        plants; at 0.5 the single zone's air flow swings drive it 30 °F off).
     bias_gain : float, optional
         Gain of the low-pass filter that turns the one-step prediction error into the output
         bias held over the horizon, per step in [0, 1] (default 0.3; 0: no bias).
@@ -549,7 +571,7 @@ class LinearMPCController(BaseController):
         Comfort slack prices per typical deviation and per squared typical deviation per step
         (defaults 10 and 10).
     move_weight : float, optional
-        Per squared move relative to the rate limit (default 0.01).
+        Per squared move relative to the rate limit (default 0.1).
     input_weight : float, optional
         Per squared input deviation from the operating point relative to its range
         (default 0).
@@ -565,7 +587,8 @@ class LinearMPCController(BaseController):
     target : mapping or sequence, optional
         Comfort (or tracked) targets; default the spec's comfort target.
     track : sequence of str, optional
-        Tracked outputs for ``objective="tracking"``; default the comfort temperatures.
+        Tracked outputs (with ``comfort_weight``, or ``Q`` for ``objective="tracking"``);
+        default the comfort outputs that have a target.
     Q, R : array_like, optional
         Tracking weights (weights or positive semi-definite matrices): on the tracked outputs
         (1/unit²) and on the inputs' deviation from the model's nominal input
@@ -601,13 +624,15 @@ class LinearMPCController(BaseController):
     """
 
     name = "linear-mpc"
+    # The default source is the linearisation; an ARX instance sets False in __init__.
+    needs_model = True
     OPTIONS = {"horizon": 24, "model_source": "linearization", "operating_point": "current",
                "estimator": "observer", "estimator_options": None,
-               "identification_data": None, "arx_orders": (2, 2, 1), "arx_outputs": None,
-               "arx_disturbances": None, "warmup_steps": None, "excitation": 0.5,
+               "identification_data": None, "arx_orders": (2, 3, 2), "arx_outputs": None,
+               "arx_disturbances": None, "warmup_steps": None, "excitation": 0.25,
                "bias_gain": 0.3, "objective": "economic", "energy_weight": 0.01,
                "comfort_weight": 0.5, "slack_weight": 10.0, "slack_weight_sq": 10.0,
-               "move_weight": 0.01, "input_weight": 0.0, "comfort_band": None,
+               "move_weight": 0.1, "input_weight": 0.0, "comfort_band": None,
                "comfort_margin": 0.5, "slack_tolerance": 0.01, "target": None,
                "track": None, "Q": None, "R": None, "solver_options": None,
                "warm_start": True}
@@ -658,6 +683,11 @@ class LinearMPCController(BaseController):
         self.mpc = None
         if self.source.ready:
             self._start()
+        else:
+            self._dither = np.zeros(spec.n_act)
+            self._baseline = PIDController() if spec.control_loops else None
+            if self._baseline is not None:
+                self._baseline.reset(spec, None, seed)
         self.arx = getattr(self.source, "arx", None)
 
     def _check_weights(self):
@@ -726,23 +756,21 @@ class LinearMPCController(BaseController):
             missing = [n for n in spec.power_observations if n not in outputs]
             raise ValueError(f"controller {self.name!r}: the energy objective needs the power "
                              f"observations {missing}, which the model lacks")
-        track = (tuple(self.track) if self.track is not None else tuple(self._comfort))
-        unknown = [n for n in track if n not in outputs]
+        if self.track is not None:
+            names = tuple(self.track)
+        elif self.objective == "tracking" or (self.target is not None
+                                              and not isinstance(self.target, dict)):
+            names = tuple(self._comfort)
+        else:
+            # Comfort outputs with a set point are tracked; band-only ones (a humidity
+            # limit, say) are not.
+            given = self.target or {}
+            names = tuple(n for n in self._comfort if n in given or n in spec.comfort_target)
+        unknown = [n for n in names if n not in outputs]
         if unknown:
             raise ValueError(f"controller {self.name!r}: tracked outputs {unknown} are not "
                              f"modelled; the model has {list(outputs)}")
-        self._track_rows = [outputs.index(n) for n in track]
-        if self.objective == "tracking":
-            names = track
-        else:
-            # Comfort outputs with a set point are tracked; band-only ones (a humidity limit,
-            # say) are not.
-            given = self.target if isinstance(self.target, dict) else {}
-            names = (tuple(self._comfort) if self.target is not None
-                     and not isinstance(self.target, dict)
-                     else tuple(n for n in self._comfort
-                                if n in given or n in spec.comfort_target))
-            self._track_rows = [outputs.index(n) for n in names]
+        self._track_rows = [outputs.index(n) for n in names]
         self._targets = self._target_values(spec, names)
         self._target_scale = typical_scale(
             [spec.observation_units[spec.obs_index(n)] for n in names])
@@ -780,7 +808,7 @@ class LinearMPCController(BaseController):
                 C * sx[None, :], D * su[None, :])
 
     def _scaled_inputs(self):
-        """Scaled input bounds and reference for the source's current operating input."""
+        """Scaled input bounds and reference (constants of the QP)."""
         u0, su = self.source.u0, self._input_scale
         # Input weights pull towards the model's nominal input (ARX: the data's mean).
         ref = self.model.u0 if self.model_source == "linearization" else u0
@@ -838,7 +866,7 @@ class LinearMPCController(BaseController):
         self._k += 1
         self._d_prev = d
         if not self.source.ready and not self._collect(obs, prev, d_prev):
-            return self._excite(prev, step)
+            return self._excite(obs, info, prev, step)
         self.source.update(obs, prev, d_prev, d)
         if self._prediction is not None:
             # Offset-free correction: what the model got wrong last step, low-passed.
@@ -884,15 +912,14 @@ class LinearMPCController(BaseController):
         return fc[:N]
 
     def _set_parameters(self, prev, d_forecast):
-        p, src, N = self.mpc.params, self.source, self.horizon
+        p, src = self.mpc.params, self.source
         sx, su = np.asarray(src.state_scale, float), self._input_scale
         if src.varying:
             A, B, C, D = self._scaled_matrices()
             p["A"].value, p["B"].value, p["C"].value, p["D"].value = A, B, C, D
-            for key, v in zip(("u_lo", "u_hi", "u_ref"), self._scaled_inputs()):
-                p[key].value = np.tile(v[:, None], (1, N))
             self._current_matrices = (A, B, C, D)
         W, V = src.forcing(d_forecast)
+        W = W + src.bias_forcing(self.bias, self._rows)
         p["x_init"].value = src.state() / sx
         p["W"].value = (W / sx).T
         p["V"].value = (V[:, self._rows] + self.bias).T
@@ -978,18 +1005,28 @@ class LinearMPCController(BaseController):
         self._start()
         return True
 
-    def _excite(self, prev, step):
-        """A safe random-walk move for identification, within the bounds and rate limits."""
+    def _excite(self, obs, info, prev, step):
+        """Identification move: the PID baseline plus a dither, within bounds and rate limits.
+
+        The PID keeps the zone near its set point while the dither, a zero-mean random walk
+        (``z ← 0.8 z + excitation · Δmax · U(-1, 1)`` per input), moves every input
+        independently of the feedback; without control loops the dither rides on the nominal
+        action.
+        """
         spec = self.spec
         step_size = np.where(np.isfinite(spec.max_change), spec.max_change,
                              0.05 * self._input_scale)
-        move = self.rng.uniform(-1.0, 1.0, spec.n_act) * self.excitation * step_size
-        pull = 0.1 * (np.asarray(spec.nominal_action, float) - prev)
-        action = prev + np.clip(move + pull, -spec.max_change, spec.max_change)
+        self._dither = 0.8 * self._dither + (self.rng.uniform(-1.0, 1.0, spec.n_act)
+                                             * self.excitation * step_size)
+        base = (self._baseline.act(obs, info) if self._baseline is not None
+                else np.asarray(spec.nominal_action, float))
+        lo = np.maximum(spec.low, prev - spec.max_change)
+        hi = np.minimum(spec.high, prev + spec.max_change)
         self.last_status = "warmup"
         self.log.append({"step": step, "status": "warmup", "fallback": None, "slack": 0.0,
-                         "solve_ms": 0.0, "cost": float("nan")})
-        return np.clip(action, spec.low, spec.high)
+                         "solve_ms": 0.0, "osqp_ms": float("nan"), "iterations": None,
+                         "cost": float("nan"), "bias": None})
+        return np.clip(base + self._dither, lo, hi)
 
     def _warmup_length(self, nd):
         if self.warmup_steps is not None:

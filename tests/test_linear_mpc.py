@@ -49,8 +49,9 @@ def _assert_safe(result):
 # ------------------------------------------------------------------- a tiny linear plant
 
 
-def _linear_plant(Ac, Bc, dt=1.0, name="linear-test"):
-    """A linear continuous-time plant, every state measured: its model and spec."""
+def _linear_plant(Ac, Bc, dt=1.0, name="linear-test", measured=None):
+    """A linear continuous-time plant (``y = x``; every state measured by default): its model
+    and spec."""
     Ac, Bc = np.asarray(Ac, float), np.asarray(Bc, float)
     nx, nu = Bc.shape
     x, u, d = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("d", 1)
@@ -61,7 +62,8 @@ def _linear_plant(Ac, Bc, dt=1.0, name="linear-test"):
     model = PlantModel(f=f, h=h, state_names=xn, input_names=un, disturbance_names=("d",),
                        output_names=xn, state_units=("-",) * nx, disturbance_units=("-",),
                        x0=np.zeros(nx), u0=np.zeros(nu), d0=np.zeros(1), time_unit=1.0,
-                       measured_states=tuple(range(nx)))
+                       measured_states=tuple(range(nx)) if measured is None
+                       else tuple(measured))
     spec = PlantSpec(name=name, control_interval=dt, observation_names=xn,
                      observation_units=("-",) * nx, action_names=un,
                      action_units=("-",) * nu, action_low=(-1e3,) * nu,
@@ -109,7 +111,6 @@ def test_options_are_checked():
                                                                        env.model())
 
 
-@pytest.mark.skipif("linear-mpc" not in controllers.names(), reason="not registered yet")
 def test_registered():
     assert isinstance(controllers.make("linear-mpc"), LinearMPCController)
 
@@ -165,6 +166,15 @@ def test_uncontrollable_linearisation_is_reported_at_reset():
     ctrl = LinearMPCController(objective="tracking", track=("x0",), target={"x0": 0.0},
                                estimator=None, comfort_band={})
     with pytest.raises(ValueError, match="uncontrollable.*x1"):
+        ctrl.reset(spec, model)
+
+
+def test_unobservable_linearisation_is_reported_at_reset():
+    # Only x1 is measured, and x0 does not act on it.
+    model, spec = _linear_plant([[-0.3, 0.0], [0.0, -0.5]], [[1.0], [1.0]], measured=(1,))
+    ctrl = LinearMPCController(objective="tracking", track=("x1",), target={"x1": 0.0},
+                               comfort_band={})
+    with pytest.raises(ValueError, match="unobservable"):
         ctrl.reset(spec, model)
 
 
@@ -231,6 +241,20 @@ def test_arx_model_source_runs_without_a_plant_model(plant, id_days, days, scena
         assert lo < result.trajectory[name].iloc[len(result.trajectory) // 4:].mean() < hi
 
 
+def test_arx_model_source_runs_on_energyplus():
+    # EnergyPlus has no equations: identify on a week of safe random moves, control two days.
+    traj = _identification_data("datacenter-eplus", 7, start_day=14, **SF)
+    ctrl = LinearMPCController(model_source="arx", identification_data=traj)
+    result = _rollout("datacenter-eplus", ctrl, 2, **SF)
+    assert ctrl.model is None
+    _assert_safe(result)
+    assert all(e["status"] in SOLVED for e in ctrl.log)
+    traj = result.trajectory
+    assert metrics.tvr(traj, result.spec) <= 0.1
+    assert metrics.daily_avg_power_kw(traj, result.spec) < 100.0      # PID: about 108 kW
+    assert np.all(np.abs(traj[["T_west", "T_east"]].iloc[8:].mean() - 23.5) < 0.3)
+
+
 def test_arx_online_identification_after_warmup():
     ctrl = LinearMPCController(model_source="arx", warmup_steps=120, horizon=12)
     result = _rollout("single-zone", ctrl, 200 / 1440)
@@ -253,7 +277,8 @@ def test_unreachable_comfort_band_plays_the_slack_solution():
     assert all(e["fallback"] == "slack" and e["slack"] > 5 for e in ctrl.log)
     _assert_safe(result)
     # It does what it can: the coldest supply air it is allowed.
-    assert result.trajectory["TS_west"].iloc[-1] == pytest.approx(result.spec.action_low[0], abs=1e-3)
+    coldest = result.spec.action_low[0]
+    assert result.trajectory["TS_west"].iloc[-1] == pytest.approx(coldest, abs=1e-3)
 
 
 class _FlakyMPC(LinearMPCController):
@@ -293,8 +318,12 @@ def test_solver_failure_plays_the_shifted_plan_and_names_the_status():
                                     "hold": 1}
     applied = result.trajectory[list(result.spec.action_names)].to_numpy()
     np.testing.assert_allclose(applied[0], result.spec.nominal_action)
-    for k in (5, 6, 7):                                      # the plan solved at step 4
-        np.testing.assert_allclose(applied[k], plans[4][k - 4], atol=1e-3)
+    spec = result.spec
+    for k in (5, 6, 7):         # the plan solved at step 4, kept within the rate limit
+        lo = np.maximum(spec.low, applied[k - 1] - spec.max_change)
+        hi = np.minimum(spec.high, applied[k - 1] + spec.max_change)
+        np.testing.assert_allclose(applied[k], np.clip(plans[4][k - 4], lo, hi), atol=1e-12)
+        np.testing.assert_allclose(applied[k], plans[4][k - 4], atol=1e-2)
     _assert_safe(result)
 
 

@@ -101,7 +101,7 @@ from .base import BaseController
 from .pid import PIDController
 from .estimators import (augment_with_loads, default_loads, make_estimator,
                          observation_timing, typical_scale)
-from .linearize import controllability, linearize, sensor_outputs
+from .linearize import controllability, linearize, resolve_operating_point, sensor_outputs
 
 __all__ = ["LinearMPCController", "MPCProblem", "build_mpc_problem", "SOLVED",
            "DEFAULT_SOLVER_OPTIONS"]
@@ -317,20 +317,8 @@ class _LinearizationSource:
         self.ready = True
 
     def _operating_point(self):
-        m, op, ctrl = self.model, self.ctrl.operating_point, self.ctrl
-        if op is None or isinstance(op, str):
-            x, u, d = m.x0, m.u0, m.d0
-        elif isinstance(op, dict):
-            unknown = sorted(set(op) - {"x", "u", "d"})
-            if unknown:
-                raise ValueError(f"controller {ctrl.name!r}: operating_point keys are 'x', "
-                                 f"'u', 'd'; got {unknown}")
-            x, u, d = op.get("x", m.x0), op.get("u", m.u0), op.get("d", m.d0)
-        else:
-            x, u, d = op
-        return (ctrl._vector_option(x, m.nx, "operating_point x"),
-                ctrl._vector_option(u, m.nu, "operating_point u"),
-                ctrl._vector_option(d, m.nd, "operating_point d"))
+        return resolve_operating_point(self.model, self.ctrl.operating_point,
+                                       f"controller {self.ctrl.name!r}")
 
     def _linearize(self, x0, ell0, u0, d0):
         nx = self.nx

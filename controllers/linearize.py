@@ -30,7 +30,7 @@ import control
 
 __all__ = ["DiscreteLinearModel", "ContinuousJacobians", "RankReport", "linearize",
            "continuous_jacobians", "jacobian_function", "controllability", "observability",
-           "sensor_outputs"]
+           "sensor_outputs", "resolve_operating_point"]
 
 
 @dataclass(frozen=True)
@@ -448,3 +448,36 @@ def observability(lin, measured=None, *, state_scale=None, output_scale=None,
     modes, states = _pbh(As, Cs, names, rtol, stack_rows=True)
     return RankReport("observable", _rank(control.obsv(As, Cs), rtol), A.shape[0], modes,
                       states)
+
+
+def resolve_operating_point(model, point, owner: str = "controller"):
+    """The ``(x, u, d)`` operating point a controller option names, as checked arrays.
+
+    Parameters
+    ----------
+    model : PlantModel
+        Supplies the nominal point and the sizes.
+    point : None, str, dict or sequence
+        ``None`` (or a string such as ``"nominal"``/``"current"``, resolved by the caller
+        later): the model's nominal point; a dict with any of ``"x"``, ``"u"``, ``"d"``
+        overriding the nominal values; or a sequence ``(x, u, d)``.
+    owner : str
+        Name used in error messages.
+    """
+    if point is None or isinstance(point, str):
+        x, u, d = model.x0, model.u0, model.d0
+    elif isinstance(point, dict):
+        unknown = sorted(set(point) - {"x", "u", "d"})
+        if unknown:
+            raise ValueError(f"{owner}: operating_point keys are 'x', 'u', 'd'; got {unknown}")
+        x, u, d = point.get("x", model.x0), point.get("u", model.u0), point.get("d", model.d0)
+    else:
+        x, u, d = point
+    out = []
+    for value, n, what in ((x, model.nx, "x"), (u, model.nu, "u"), (d, model.nd, "d")):
+        arr = np.asarray(value, dtype=float).ravel()
+        if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+            raise ValueError(f"{owner}: operating_point {what} must be {n} finite numbers, "
+                             f"got {value!r}")
+        out.append(arr)
+    return tuple(out)

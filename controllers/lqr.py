@@ -48,7 +48,7 @@ import control
 from .base import BaseController
 from .estimators import (augment_with_loads, default_loads, make_estimator,
                          observation_timing, typical_scale)
-from .linearize import controllability, linearize, sensor_outputs
+from .linearize import controllability, linearize, resolve_operating_point, sensor_outputs
 
 __all__ = ["LQRController", "LQRObserverController", "LQRKalmanController",
            "integral_augmentation", "bryson_weights", "steady_state_target"]
@@ -283,20 +283,7 @@ class LQRController(BaseController):
         self.log = {"x_hat": [], "load_hat": [], "u_target": []}
 
     def _operating_point(self, model):
-        op = self.operating_point
-        if op is None:
-            x, u, d = model.x0, model.u0, model.d0
-        elif isinstance(op, dict):
-            unknown = sorted(set(op) - {"x", "u", "d"})
-            if unknown:
-                raise ValueError(f"controller {self.name!r}: operating_point keys are 'x', "
-                                 f"'u', 'd'; got {unknown}")
-            x, u, d = op.get("x", model.x0), op.get("u", model.u0), op.get("d", model.d0)
-        else:
-            x, u, d = op
-        return (self._vector_option(x, model.nx, "operating_point x"),
-                self._vector_option(u, model.nu, "operating_point u"),
-                self._vector_option(d, model.nd, "operating_point d"))
+        return resolve_operating_point(model, self.operating_point, f"controller {self.name!r}")
 
     def _targets(self, track, spec, lin):
         if self.target is None:

@@ -1,0 +1,14 @@
+"""The paper's neural-dynamics control (FACTS.md §1): LSTM-attention model and shooting MPC.
+
+Torch is used only inside this package; its public helpers take and return numpy arrays.
+
+- :mod:`.dynamics`: :class:`DynamicsModel`, :class:`Normalizer`, :class:`WindowDataset`,
+  :func:`train`, :func:`make_states`.
+- :mod:`.shooting`: :class:`ShootingMPC` (random shooting in the safety-aware delta space).
+"""
+from .dynamics import (DynamicsModel, Normalizer, TrainReport, WindowDataset, make_states,
+                       resolve_device, train)
+from .shooting import PlanResult, RewardTerms, ShootingMPC
+
+__all__ = ["DynamicsModel", "Normalizer", "TrainReport", "WindowDataset", "make_states",
+           "resolve_device", "train", "ShootingMPC", "PlanResult", "RewardTerms"]

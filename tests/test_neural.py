@@ -1,0 +1,189 @@
+"""Neural dynamics model and random-shooting MPC (controllers.neural), small and on CPU."""
+import numpy as np
+import pytest
+import torch
+
+from controllers.neural import (DynamicsModel, ShootingMPC, WindowDataset, make_states, train)
+from plants.datacenter import DataCenterPlant
+
+SPEC = DataCenterPlant.plant_spec
+
+
+def _linear_segments(rng, n_segments=4, n=120):
+    A = np.array([[0.9, 0.1], [-0.05, 0.8]])
+    B = np.array([[0.5], [0.2]])
+    segments = []
+    for _ in range(n_segments):
+        s = np.zeros((n + 1, 2))
+        s[0] = rng.normal(size=2)
+        a = rng.uniform(-1, 1, size=(n, 1))
+        for t in range(n):
+            s[t + 1] = A @ s[t] + B @ a[t]
+        segments.append((s, a))
+    return segments
+
+
+def test_window_dataset_never_crosses_days_or_gaps(rng):
+    obs = rng.normal(size=(2 * 96 + 1, 5))
+    actions = rng.normal(size=(2 * 96, 4))
+    states = make_states(obs, actions, np.zeros(4))
+    assert states.shape == (193, 9)
+    np.testing.assert_array_equal(states[1:, 5:], actions)
+    data = WindowDataset([(states, actions)], window=20, segment_steps=96)
+    assert len(data) == 2 * 77
+    # window inputs of day 2 start at step 96 or later
+    assert np.all(np.isin(data.inputs[77:, 0, :9], states[96:]).all(axis=1))
+    states[50] = np.nan
+    gapped = WindowDataset([(states, actions)], window=20, segment_steps=96)
+    # windows containing step 50 (ends 50..69) and the one whose target is step 50 are gone
+    assert len(gapped) == 2 * 77 - 21
+    assert np.all(np.isfinite(gapped.inputs)) and np.all(np.isfinite(gapped.targets))
+    with pytest.raises(ValueError):
+        WindowDataset([(states, actions[:-1])], window=20)
+
+
+def test_model_fits_known_linear_system(rng):
+    torch.manual_seed(0)
+    data = WindowDataset(_linear_segments(rng), window=5)
+    model = DynamicsModel(2, 1, hidden=32, device="cpu")
+    report = train(model, data, epochs=40, batch=128, lr=3e-3)
+    assert report.epochs == 40 and not report.diverged
+    assert report.train_loss[-1] < 0.1 * report.train_loss[0]
+    assert report.val_loss[-1] < 0.1 * report.val_loss[0]
+    test = _linear_segments(np.random.default_rng(7), n_segments=1)[0]
+    s, a = test
+    windows = np.stack([s[t - 4:t + 1] for t in range(4, 100)])
+    acts = np.stack([a[t - 4:t + 1] for t in range(4, 100)])
+    pred = model.predict(windows, acts)
+    err = pred - s[5:101]
+    delta_std = data.targets.std(axis=0)
+    # one-step error well below the size of the changes it predicts (R² > 0.95 per state)
+    assert np.all(np.sqrt(np.mean(err ** 2, axis=0)) < 0.2 * delta_std)
+    first_optimizer = model.optimizer
+    train(model, data, epochs=1)
+    assert model.optimizer is first_optimizer        # kept across retrains
+
+
+def test_nan_loss_keeps_last_good_weights(rng):
+    data = WindowDataset(_linear_segments(rng, n_segments=1), window=5)
+    model = DynamicsModel(2, 1, hidden=8, device="cpu")
+    train(model, data, epochs=1)
+    good = {k: v.clone() for k, v in model.state_dict().items()}
+    data.targets[:] = np.nan
+    data.deltas = data.deltas.copy()      # the normaliser still sees finite statistics
+    report = train(model, data, epochs=3)
+    assert report.diverged and report.epochs == 0 and "non-finite" in report.message
+    for k, v in model.state_dict().items():
+        torch.testing.assert_close(v, good[k], rtol=0, atol=0)
+
+
+def _random_model(rng, hidden=32):
+    torch.manual_seed(1)
+    model = DynamicsModel(9, 4, hidden=hidden, device="cpu")
+    s = rng.normal(size=(300, 9)) * [5, 2, 2, 1e4, 2e3, 3, 3, 2, 2] + [15, 23, 23, 1e5, 5e3,
+                                                                        18, 18, 6, 6]
+    a = rng.normal(size=(299, 4))
+    model.normalizer = WindowDataset([(s, a)], window=20).normalizer()
+    return model, s, a
+
+
+@pytest.mark.parametrize("horizon", [1, 5, 20])
+@pytest.mark.parametrize("columns", [None, slice(5, 9)])
+def test_incremental_rollout_equals_full_window(rng, horizon, columns):
+    model, s, a = _random_model(rng)
+    actions = torch.as_tensor(18 + 3 * rng.uniform(-1, 1, size=(64, horizon, 4)),
+                              dtype=torch.float32)
+    full = model.rollout(s[:19], a[:19], s[19], actions, method="full", action_columns=columns)
+    fast = model.rollout(s[:19], a[:19], s[19], actions, method="incremental",
+                         action_columns=columns)
+    scale = torch.as_tensor(model.normalizer.delta_std, dtype=torch.float32)
+    assert torch.max(torch.abs(full - fast) / scale) < 1e-5
+    approx = model.rollout(s[:19], a[:19], s[19], actions, method="stateful",
+                           action_columns=columns)
+    assert approx.shape == full.shape and torch.isfinite(approx).all()
+    with pytest.raises(ValueError):
+        model.rollout(s[:19], a[:19], s[19], actions, method="fast")
+
+
+class _ToyModel:
+    """Zone temperature = supply set point + 2 K; HVAC power 1 kW per kg/s of flow."""
+
+    n_state = 9
+
+    def rollout(self, history_states, history_actions, state, actions, *, method,
+                action_columns):
+        K, H, _ = actions.shape
+        out = torch.zeros(K, H, 9)
+        out[..., 0] = 10.0
+        out[..., 1] = actions[..., 0] + 2.0
+        out[..., 2] = actions[..., 1] + 2.0
+        out[..., 3] = 1e5
+        out[..., 4] = 1e3 * (actions[..., 2] + actions[..., 3])
+        out[..., 5:] = actions
+        return out
+
+
+def _toy_mpc(**kw):
+    return ShootingMPC(_ToyModel(), SPEC, horizon=5, threads=None, **kw)
+
+
+# Best sequence from (19.5, 19.5, 4.5, 4.5): set points up 1 K per step to 21.5 (zones at the
+# 23.5 target), flows down to the 2.5 kg/s minimum.
+_BEST_Z = np.array([[1, 1, -1, -1]] * 2 + [[0, 0, -1, -1]] * 3, dtype=float)
+_PREV = np.array([19.5, 19.5, 4.5, 4.5])
+
+
+def test_shooting_finds_known_optimum():
+    mpc = _toy_mpc(candidates=4096, seed=3)
+    z = mpc.sample().numpy()
+    z[1234] = _BEST_Z
+    plan = mpc.plan(np.zeros((19, 9)), np.zeros((19, 4)), np.zeros(9), _PREV, z=z)
+    assert plan.index == 1234 and plan.feasible and plan.violation == 0
+    np.testing.assert_allclose(plan.action, [20.5, 20.5, 3.5, 3.5])
+    np.testing.assert_allclose(plan.sequence[:, 0], [20.5, 21.5, 21.5, 21.5, 21.5])
+    np.testing.assert_allclose(plan.sequence[:, 2], [3.5, 2.5, 2.5, 2.5, 2.5])
+    # from 18.5 °C no sequence keeps the band at the first step: the least violating wins
+    low = mpc.plan(np.zeros((19, 9)), np.zeros((19, 4)), np.zeros(9),
+                   _PREV - [1, 1, 0, 0], z=z)
+    assert not low.feasible and low.index == 1234 and low.violation == pytest.approx(1.0)
+    # with fresh samples only, the choice is still close to the optimum's first step
+    rough = _toy_mpc(candidates=8192, seed=4).plan(np.zeros((19, 9)), np.zeros((19, 4)),
+                                                    np.zeros(9), _PREV)
+    assert rough.feasible and rough.action[0] > 20.0 and rough.action[2] < 4.0
+
+
+def test_shooting_is_invariant_to_candidate_order():
+    mpc = _toy_mpc(candidates=2048, seed=5)
+    z = mpc.sample().numpy()
+    z[7] = z[900]                        # an exact tie, broken by value not by position
+    args = (np.zeros((19, 9)), np.zeros((19, 4)), np.zeros(9), _PREV)
+    first = mpc.plan(*args, z=z)
+    perm = np.random.default_rng(0).permutation(len(z))
+    again = mpc.plan(*args, z=z[perm])
+    np.testing.assert_array_equal(first.action, again.action)
+    np.testing.assert_array_equal(first.sequence, again.sequence)
+    model, s, a = _random_model(np.random.default_rng(2))
+    real = ShootingMPC(model, SPEC, horizon=5, candidates=512, threads=None, seed=1)
+    z = real.sample().numpy()
+    prev = np.array([18.0, 18.0, 6.0, 6.0])
+    one = real.plan(s[:19], a[:19], s[19], prev, z=z)
+    two = real.plan(s[:19], a[:19], s[19], prev, z=z[::-1].copy())
+    np.testing.assert_allclose(one.action, two.action, atol=1e-6)
+
+
+def test_delta_and_clip_limits_hold_on_every_step():
+    mpc = _toy_mpc(candidates=1000, seed=6)
+    prev = np.array([23.2, 13.9, 9.6, 2.6])               # near the bounds: the clip acts
+    z = mpc.sample()
+    actions = mpc.absolute_actions(z, prev).numpy()
+    steps = np.diff(np.concatenate([np.broadcast_to(prev, (1000, 1, 4)), actions], 1), axis=1)
+    assert np.all(np.abs(steps) <= SPEC.max_change + 1e-5)
+    assert np.all(actions >= SPEC.low - 1e-6) and np.all(actions <= SPEC.high + 1e-6)
+    assert np.any(actions == np.float32(SPEC.high[0])) and np.any(actions == SPEC.low[3])
+    plan = mpc.plan(np.zeros((19, 9)), np.zeros((19, 4)), np.zeros(9), prev, z=z)
+    assert np.all(np.abs(np.diff(np.vstack([prev, plan.sequence]), axis=0))
+                  <= SPEC.max_change + 1e-5)
+    with pytest.raises(ValueError):
+        mpc.plan(np.zeros((19, 9)), np.zeros((19, 4)), np.zeros(9), prev, z=z[:, :3])
+    with pytest.raises(ValueError):
+        ShootingMPC(_ToyModel(), SPEC, horizon=0)

@@ -365,6 +365,39 @@ class DynamicsModel(nn.Module):
         bias = (self.lstm.bias_ih_l0 + self.lstm.bias_hh_l0)[order]
         return w_ih.t().contiguous(), w_hh.t().contiguous(), bias
 
+    def _history_terms(self, x_hist, H, nw, w_ih, w_hh, bias, w_att):
+        """LSTM over the history part of each window start, all starts in one batch.
+
+        Row ``j`` (window start ``j``) is zeroed until its first position, so each row is the
+        zero-state LSTM run over ``x_hist[j:]``. Returns its final ``(h, c)`` (nw, nh) and, per
+        window ``j < H``, the attention terms over its history positions (start ``j``; for
+        ``nw = 1`` every window reuses row 0's hidden states): max score ``m``, ``Σexp`` ``z``
+        and ``Σexp·h`` ``S``.
+        """
+        L, nh, dev = x_hist.shape[0], self.hidden, x_hist.device
+        h = torch.zeros(nw, nh, device=dev)
+        c = torch.zeros(nw, nh, device=dev)
+        states = torch.zeros(max(L, 1), nw, nh, device=dev)
+        xp = torch.addmm(bias, x_hist, w_ih) if L else None                # (L, 4nh)
+        for p in range(L):
+            if p < nw:
+                h[p:], c[p:] = 0.0, 0.0
+            g = torch.addmm(xp[p], h, w_hh)
+            g[:, :3 * nh].sigmoid_()
+            g[:, 3 * nh:].tanh_()
+            c = g[:, nh:2 * nh] * c + g[:, :nh] * g[:, 3 * nh:]
+            h = g[:, 2 * nh:3 * nh] * torch.tanh(c)
+            states[p] = h
+        if L < nw:                       # windows made of candidates only start from zero
+            h[L:], c[L:] = 0.0, 0.0
+        pos = torch.arange(max(L, 1), device=dev)[:, None]
+        start = torch.arange(H, device=dev)[None]
+        hist = states[:, torch.arange(H, device=dev).clamp_max(nw - 1)]         # (L, H, nh)
+        score = (torch.tanh(hist) @ w_att).masked_fill((pos < start) | (pos >= L), -torch.inf)
+        m = score.max(0).values
+        e = torch.exp(score - torch.where(torch.isfinite(m), m, 0.0))
+        return h, c, m, e.sum(0), torch.einsum("lh,lhn->hn", e, hist)
+
     def _rollout_incremental(self, x_hist, s0, actions, a_norm, stats, action_columns,
                              stateful=False):
         K, H, _ = actions.shape
@@ -377,25 +410,8 @@ class DynamicsModel(nn.Module):
         # attention terms (running max m, Σexp z, Σexp·h S). Stateful: one run from j = 0,
         # whose hidden states serve every window (an approximation of the trained model).
         nw = 1 if stateful else H
-        h0 = torch.zeros(nw, nh, device=dev)
-        c0 = torch.zeros(nw, nh, device=dev)
-        m_hist = torch.full((H,), -torch.inf, device=dev)
-        z_hist = torch.zeros(H, device=dev)
-        S_hist = torch.zeros(H, nh, device=dev)
-        for j in range(nw):
-            if j >= L:
-                continue
-            hj, (hn, cn) = self.lstm(x_hist[None, j:])
-            h0[j], c0[j] = hn[0, 0], cn[0, 0]
-            hj = hj[0]
-            score = torch.tanh(hj) @ w_att
-            for jj in (range(H) if stateful else (j,)):
-                if jj >= L:
-                    continue
-                part = score[jj - j:]
-                m_hist[jj] = part.max()
-                e = torch.exp(part - m_hist[jj])
-                z_hist[jj], S_hist[jj] = e.sum(), e @ hj[jj - j:]
+        h0, c0, m_hist, z_hist, S_hist = self._history_terms(x_hist, H, nw, w_ih, w_hh, bias,
+                                                             w_att)
         h = h0[:, None].expand(nw, K, nh).contiguous()
         c = c0[:, None].expand(nw, K, nh).contiguous()
         m = m_hist[:, None].expand(H, K).contiguous()

@@ -401,7 +401,7 @@ class DynamicsModel(nn.Module):
     def _rollout_incremental(self, x_hist, s0, actions, a_norm, stats, action_columns,
                              stateful=False):
         K, H, _ = actions.shape
-        L, nh = x_hist.shape[0], self.hidden
+        nh = self.hidden
         dev = x_hist.device
         w_ih, w_hh, bias = self._gate_weights()
         w_att = self.attention.weight[0]

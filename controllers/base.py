@@ -13,7 +13,23 @@ import numpy as np
 
 from plants.spec import PlantModel, PlantSpec, Transition
 
-__all__ = ["Controller", "BaseController"]
+__all__ = ["Controller", "BaseController", "weight_matrix"]
+
+
+def weight_matrix(value, n: int, what: str, owner: str):
+    """A weight option given as ``n`` diagonal weights or an ``n``×``n`` matrix, checked.
+
+    ``None`` passes through (the caller's default applies).
+    """
+    if value is None:
+        return None
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim <= 1:
+        arr = np.diag(np.broadcast_to(arr, (n,)))
+    if arr.shape != (n, n) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"controller {owner!r}: {what} must be {n} weights or an {n}x{n} "
+                         f"matrix, got shape {np.shape(value)}")
+    return arr
 
 
 @runtime_checkable

@@ -7,7 +7,6 @@ toolkit's defaults for each plant are listed in :data:`RULE_BASED_DEFAULTS`.
 """
 from __future__ import annotations
 
-import numpy as np
 
 from .base import BaseController
 

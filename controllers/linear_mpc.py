@@ -97,7 +97,7 @@ import numpy as np
 import osqp
 
 from .arx import ARXModel, arx_from_trajectory, default_arx_outputs, fit_arx
-from .base import BaseController
+from .base import BaseController, weight_matrix
 from .pid import PIDController
 from .estimators import (augment_with_loads, default_loads, make_estimator,
                          observation_timing, typical_scale)
@@ -810,9 +810,9 @@ class LinearMPCController(BaseController):
         if self.objective == "tracking":
             nt = len(self._track_rows)
             Q = (np.diag(np.full(nt, max(self.comfort_weight, 1e-12))) if self.Q is None
-                 else _square(self.Q, nt, "Q", self.name))
+                 else weight_matrix(self.Q, nt, "Q", self.name))
             R_phys = (np.diag(1.0 / (0.25 * su) ** 2) if self.R is None
-                      else _square(self.R, nu, "R", self.name))
+                      else weight_matrix(self.R, nu, "R", self.name))
             R = su[:, None] * R_phys * su[None, :]          # on the scaled inputs
         lo, hi, ref = self._scaled_inputs()
         mpc = build_mpc_problem(
@@ -1025,11 +1025,3 @@ class LinearMPCController(BaseController):
         return 10 * (ny * na + self.spec.n_act * nb + nd * nl + 1)
 
 
-def _square(value, n, what, name):
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim <= 1:
-        arr = np.diag(np.broadcast_to(arr, (n,)))
-    if arr.shape != (n, n) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"controller {name!r}: {what} must be {n} weights or an {n}x{n} "
-                         f"matrix, got shape {np.shape(value)}")
-    return arr

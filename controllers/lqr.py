@@ -45,7 +45,7 @@ import numpy as np
 
 import control
 
-from .base import BaseController
+from .base import BaseController, weight_matrix
 from .estimators import (augment_with_loads, default_loads, make_estimator,
                          observation_timing, typical_scale)
 from .linearize import controllability, linearize, resolve_operating_point, sensor_outputs
@@ -131,18 +131,6 @@ def steady_state_target(A, B, C, D, rhs_state, rhs_output, input_scale=None):
     gain = C @ Xu + D                                   # steady-state output per input
     du = s * (np.linalg.pinv(gain * s[None, :]) @ (np.asarray(rhs_output, float) - C @ xw))
     return Xu @ du + xw, du
-
-
-def _matrix_option(value, n, what, name):
-    if value is None:
-        return None
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim <= 1:
-        arr = np.diag(np.broadcast_to(arr, (n,)))
-    if arr.shape != (n, n) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"controller {name!r}: {what} must be {n} weights or an {n}x{n} "
-                         f"matrix, got shape {np.shape(value)}")
-    return arr
 
 
 class LQRController(BaseController):
@@ -253,9 +241,9 @@ class LQRController(BaseController):
         Qb, Rb = bryson_weights(state_scale, self._input_scale,
                                 out_scale * max(self.dominant_steps, 1.0))
         # Designed weights get their own attributes: the options stay as given.
-        Qx = _matrix_option(self.Q, nx, "Q", name)
+        Qx = weight_matrix(self.Q, nx, "Q", name)
         self.Q_state = Qb[:nx, :nx] if Qx is None else Qx
-        self.R_input = Rb if self.R is None else _matrix_option(self.R, nu, "R", name)
+        self.R_input = Rb if self.R is None else weight_matrix(self.R, nu, "R", name)
         qi = (np.diag(Qb)[nx:] if self.q_integral is None
               else self._vector_option(self.q_integral, nt, "q_integral"))
         self.Q_aug = np.block([[self.Q_state, np.zeros((nx, nt))],

@@ -16,8 +16,10 @@ one-minute sub-steps when it changes within a step. The same equations, written 
 :func:`zone_derivatives`, :func:`supply_air_temperature` and :func:`hvac_power`, are evaluated on
 floats by the simulator and on casadi symbols by :meth:`DataCenterPlant.model`.
 
-Parameters marked "nominal" are engineering choices (documented with their reasoning) to be
-calibrated against EnergyPlus; the others come from the EnergyPlus example (FACTS.md §2).
+Parameters marked "nominal" are engineering choices (documented with their reasoning); the
+others come from the EnergyPlus example (FACTS.md §2). The plant's defaults are the nominal
+values with the uncertain ones fitted to EnergyPlus (``benchmarks/calibrate.py``; values and
+provenance in ``plants/data/datacenter_calibration.json``).
 """
 from __future__ import annotations
 
@@ -35,7 +37,8 @@ from .base import PlantEnv, reject_unknown_options
 from .spec import PlantModel, PlantSpec
 
 __all__ = ["DataCenterPlant", "DataCenterParams", "ZoneParams", "cpu_loading_schedule",
-           "zone_derivatives", "supply_air_temperature", "hvac_power", "ite_power"]
+           "zone_heat_rates", "zone_derivatives", "supply_air_temperature", "hvac_power",
+           "ite_power", "CALIBRATION_FILE"]
 
 # ---------------------------------------------------------------------------- parameters
 

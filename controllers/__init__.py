@@ -2,7 +2,7 @@
 
 >>> import controllers
 >>> controllers.names()
-['constant', 'rule-based', 'pid', 'lqr', 'lqr+observer', 'lqr+kalman', 'linear-mpc', 'nonlinear-mpc']
+['constant', 'rule-based', 'pid', 'lqr', 'lqr+observer', 'lqr+kalman', 'linear-mpc', 'nonlinear-mpc', 'mbrl']
 >>> ctrl = controllers.make("pid", kp=0.5)
 
 Every controller follows :class:`~controllers.base.Controller`: ``reset(spec, model, seed)``,
@@ -26,6 +26,7 @@ _REGISTRY = {
     "lqr+kalman": "controllers.lqr:LQRKalmanController",
     "linear-mpc": "controllers.linear_mpc:LinearMPCController",
     "nonlinear-mpc": "controllers.nonlinear_mpc:NonlinearMPCController",
+    "mbrl": "controllers.neural.mbrl:MBRLController",
 }
 
 

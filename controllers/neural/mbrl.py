@@ -1,0 +1,367 @@
+"""``mbrl``: the paper's Algorithm 1 — neural dynamics, random-shooting MPC, on-policy aggregation.
+
+Everything happens online within one episode, through the controller protocol:
+
+1. **Initial phase.** The default controller (``default``, PID unless told otherwise) acts for
+   the first ``init_steps`` steps (paper: 65 days); every transition goes into the dataset.
+2. **First training.** After ``init_steps`` observed steps the LSTM-attention model
+   (:class:`~controllers.neural.dynamics.DynamicsModel`) is trained for ``epochs`` epochs on
+   the dataset's windows (days never crossed, gaps never crossed).
+3. **MPC phase.** Every step :class:`~controllers.neural.shooting.ShootingMPC` plans from the
+   last ``window`` states and actions and the first action of the best sequence is returned
+   (absolute, inside the bounds and the rate limit). Transitions keep being aggregated into a
+   FIFO of ``dataset_days`` days (whole oldest days dropped first), and the model is retrained
+   every ``retrain_every_days`` days, keeping its weights and its Adam optimiser.
+
+The state is the observation followed by the previous applied action (FACTS.md §1), built
+with :func:`~controllers.neural.dynamics.make_states`.
+
+Bad input
+---------
+A non-finite observation (sensor dropout), or one outside ``obs_range`` when that is given,
+never reaches the network or the default controller: ``act`` holds the previous action,
+counts ``sensor_faults`` and records ``phase="fault"`` in :attr:`MBRLController.log`. The
+two transitions touching that observation are left out of the dataset, so no training
+window contains it. Until ``window - 1`` clean transitions follow it the planner has no clean
+history, and the default controller (kept warm on every clean step) acts instead, limited to
+the rate limit around the previous action (``phase="recovering"``). A training run whose
+loss turns non-finite keeps the last good weights (:func:`~controllers.neural.dynamics.train`
+restores them) and counts ``training_failures``; if not one epoch of the first training
+succeeded, the controller stays in the initial phase and tries again at the next retrain.
+
+Example
+-------
+>>> import toolkit
+>>> from controllers.neural.mbrl import MBRLController
+>>> ctrl = MBRLController(init_steps=2 * 96, epochs=2, candidates=256, window=5,
+...                       horizon=3, hidden=8, dataset_days=3, retrain_every_days=1)
+>>> result = toolkit.rollout("datacenter", ctrl, toolkit.Scenario(city="SF", days=4))
+>>> ctrl.trainings, result.train_env_steps
+(3, 384)
+"""
+from __future__ import annotations
+
+import time
+from collections import deque
+from numbers import Integral, Real
+
+import numpy as np
+import torch
+
+from ..base import BaseController
+from .dynamics import DynamicsModel, WindowDataset, make_states, resolve_device, train
+from .shooting import ShootingMPC
+
+__all__ = ["MBRLController"]
+
+
+def _positive_int(value, what: str, owner: str, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, Integral) or value < minimum:
+        raise ValueError(f"controller {owner!r}: {what} must be an integer >= {minimum}, "
+                         f"got {value!r}")
+    return int(value)
+
+
+class MBRLController(BaseController):
+    """Model-based RL with on-policy data aggregation (the paper's Algorithm 1).
+
+    Parameters
+    ----------
+    init_steps : int
+        Steps of the default controller's data before the first training (paper: 65 days =
+        6240 steps of 15 min).
+    dataset_days : int
+        FIFO capacity in days (paper: 120): when more than ``dataset_days`` days of steps are
+        held, whole oldest days are dropped.
+    retrain_every_days : int
+        T: retrain after every this many days of steps following the first training (7).
+    epochs : int
+        M: epochs per (re)training (30).
+    window : int
+        W: steps of history the model sees (20).
+    horizon : int
+        H: planning horizon, steps (5); at most ``window``.
+    candidates : int
+        K: sampled sequences per decision (8192).
+    hidden : int
+        LSTM hidden size (32).
+    gamma : float
+        Discount of the planned return, in (0, 1] (0.95).
+    default : str
+        Registered controller that acts during the initial phase (built with
+        :func:`controllers.make`; ``"pid"``).
+    device : str
+        ``"auto"`` (CUDA when available, else CPU), ``"cpu"`` or ``"cuda"``.
+    threads : int or None
+        ``torch.set_num_threads`` when the planner is built (2, the target laptop's cores);
+        ``None`` leaves torch's setting alone.
+    method : str
+        Rollout of the planner: ``"incremental"`` (exact, fast), ``"full"`` or ``"stateful"``.
+    obs_range : (array_like, array_like) or None
+        Plausible ``(low, high)`` of every observation (NaN: no limit on that side); an
+        observation outside it is a sensor fault like a non-finite one. ``None``: only
+        non-finite values are faults.
+
+    Attributes
+    ----------
+    train_env_steps : int
+        Environment steps observed (every ``observe`` call, faulty ones included).
+    trainings : int
+        Training runs done.
+    training_failures : int
+        Training runs that hit a non-finite loss (last good weights kept).
+    sensor_faults : int
+        Steps whose observation was non-finite (previous action held).
+    log : list of dict
+        One entry per ``act``: ``step``, ``phase`` (``"initial"``, ``"mpc"``, ``"fault"``,
+        ``"recovering"``), ``plan_cost`` (negative discounted return of the chosen sequence,
+        NaN without a plan), ``violation`` (its predicted band violation), ``decision_ms``.
+    reports : list of TrainReport
+        What every training run did.
+    """
+
+    name = "mbrl"
+    needs_model = False
+    OPTIONS = {"init_steps": 65 * 96, "dataset_days": 120, "retrain_every_days": 7,
+               "epochs": 30, "window": 20, "horizon": 5, "candidates": 8192, "hidden": 32,
+               "gamma": 0.95, "default": "pid", "device": "auto", "threads": 2,
+               "method": "incremental", "obs_range": None}
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        owner = self.name
+        self.init_steps = _positive_int(self.init_steps, "init_steps", owner)
+        self.dataset_days = _positive_int(self.dataset_days, "dataset_days", owner)
+        self.retrain_every_days = _positive_int(self.retrain_every_days, "retrain_every_days",
+                                                owner)
+        self.epochs = _positive_int(self.epochs, "epochs", owner)
+        self.window = _positive_int(self.window, "window", owner)
+        self.horizon = _positive_int(self.horizon, "horizon", owner)
+        self.candidates = _positive_int(self.candidates, "candidates", owner)
+        self.hidden = _positive_int(self.hidden, "hidden", owner)
+        if self.horizon > self.window:
+            raise ValueError(f"controller {owner!r}: horizon ({self.horizon}) must not exceed "
+                             f"window ({self.window})")
+        if (isinstance(self.gamma, bool) or not isinstance(self.gamma, Real)
+                or not 0.0 < float(self.gamma) <= 1.0):
+            raise ValueError(f"controller {owner!r}: gamma must be in (0, 1], "
+                             f"got {self.gamma!r}")
+        self.gamma = float(self.gamma)
+        if self.threads is not None:
+            self.threads = _positive_int(self.threads, "threads", owner)
+        if self.method not in ("incremental", "full", "stateful"):
+            raise ValueError(f"controller {owner!r}: method must be 'incremental', 'full' or "
+                             f"'stateful', got {self.method!r}")
+        import controllers
+        if not isinstance(self.default, str) or self.default not in controllers.names():
+            raise ValueError(f"controller {owner!r}: default must be a registered controller "
+                             f"name, one of {controllers.names()}, got {self.default!r}")
+        if self.default == "mbrl" or controllers.controller_class(self.default) is type(self):
+            raise ValueError(f"controller {owner!r}: default cannot be the mbrl controller")
+        try:
+            self._device = resolve_device(self.device)
+        except (TypeError, ValueError, RuntimeError) as exc:
+            raise ValueError(f"controller {owner!r}: device {self.device!r}: {exc}") from None
+        if self.obs_range is not None:
+            try:
+                low, high = (np.asarray(v, dtype=float).reshape(-1) for v in self.obs_range)
+            except (TypeError, ValueError):
+                raise ValueError(f"controller {owner!r}: obs_range must be a (low, high) "
+                                 f"pair, got {self.obs_range!r}") from None
+            if low.shape != high.shape or np.any(low > high):
+                raise ValueError(f"controller {owner!r}: obs_range needs low <= high of the "
+                                 f"same length, got {self.obs_range!r}")
+            self._obs_low = np.where(np.isnan(low), -np.inf, low)
+            self._obs_high = np.where(np.isnan(high), np.inf, high)
+        self.trained = False
+        self.trainings = self.training_failures = self.sensor_faults = 0
+        self.log: list = []
+        self.reports: list = []
+
+    # ----------------------------------------------------------------- episode
+    def reset(self, spec, model=None, seed=None):
+        super().reset(spec, model, seed)
+        import controllers
+        steps_per_day = 86400.0 / float(spec.control_interval)
+        if abs(steps_per_day - round(steps_per_day)) > 1e-9:
+            raise ValueError(f"controller {self.name!r}: plant {spec.name!r} has a control "
+                             f"interval of {spec.control_interval} s, not a divisor of a day")
+        self.steps_per_day = int(round(steps_per_day))
+        self._seed = int(self.rng.integers(2**31 - 1)) if seed is None else int(seed)
+        self._default = controllers.make(self.default)
+        if getattr(self._default, "needs_model", True) and model is None:
+            raise ValueError(f"controller {self.name!r}: default controller "
+                             f"{self.default!r} needs a plant model, which mbrl does not ask for")
+        self._default.reset(spec, model, self._seed)
+        n_obs, n_act = spec.n_obs, spec.n_act
+        self._n_obs, self._n_act = n_obs, n_act
+        if self.obs_range is not None and self._obs_low.shape != (n_obs,):
+            raise ValueError(f"controller {self.name!r}: obs_range has "
+                             f"{self._obs_low.size} entries, plant {spec.name!r} has "
+                             f"{n_obs} observations")
+        with torch.random.fork_rng(devices=self._rng_devices()):
+            torch.manual_seed(self._seed)
+            self.net = DynamicsModel(n_obs + n_act, n_act, hidden=self.hidden,
+                                     device=str(self._device))
+        self.planner = None
+        self.trained = False
+        self.trainings = self.training_failures = self.sensor_faults = 0
+        self.train_env_steps = 0
+        self.log = []
+        self.reports = []
+        # dataset: clean transitions (step, day, obs, previous action, action, next obs)
+        self._data: deque = deque()
+        self._history: deque = deque(maxlen=self.window)   # (step, state, action), contiguous
+        self._steps = 0                                       # observe() calls this episode
+        self._next_train = self.init_steps
+        self._retrain_steps = self.retrain_every_days * self.steps_per_day
+        self._last_action = np.asarray(spec.nominal_action, dtype=float).copy()
+        self._act_prev = None          # previous action seen by act() for the current step
+
+    def _rng_devices(self):
+        return [self._device] if self._device.type == "cuda" else []
+
+    # ------------------------------------------------------------------- acting
+    def act(self, obs, info):
+        t0 = time.perf_counter()
+        spec = self.spec
+        obs = np.asarray(obs, dtype=float).reshape(-1)
+        prev = np.asarray(info.get("previous_action", self._last_action),
+                          dtype=float).reshape(-1)
+        if prev.shape != (self._n_act,) or not np.all(np.isfinite(prev)):
+            prev = self._last_action.copy()
+        self._act_prev = prev
+        entry = {"step": self._steps, "phase": "initial", "plan_cost": float("nan"),
+                 "violation": float("nan")}
+        if not self._valid(obs):
+            self.sensor_faults += 1
+            entry["phase"] = "fault"
+            action = prev.copy()
+        else:
+            # The default controller sees every clean step, so it is warm as a fallback.
+            fallback = np.asarray(self._default.act(obs, info), dtype=float)
+            history = self._clean_history()
+            if not self.trained:
+                action = fallback
+            else:
+                lo = np.maximum(spec.low, prev - spec.max_change)
+                hi = np.minimum(spec.high, prev + spec.max_change)
+                if history is None:
+                    # the default may sit far from the planner's last action (PID's fixed
+                    # flows): move towards it within the rate limit
+                    entry["phase"] = "recovering"
+                    action = np.clip(fallback, lo, hi)
+                else:
+                    hs, ha = history
+                    state = np.concatenate([obs, prev])
+                    plan = self.planner.plan(hs, ha, state, prev)
+                    # float64 re-clip: the float32 plan must not trip the safety layer
+                    action = np.clip(np.asarray(plan.action, dtype=float), lo, hi)
+                    entry.update(phase="mpc", plan_cost=-float(plan.value),
+                                 violation=float(plan.violation))
+        entry["decision_ms"] = (time.perf_counter() - t0) * 1e3
+        self.log.append(entry)
+        return action
+
+    def _valid(self, obs) -> bool:
+        """Whether an observation may reach the network (finite, inside ``obs_range``)."""
+        if obs.shape != (self._n_obs,) or not np.all(np.isfinite(obs)):
+            return False
+        if self.obs_range is not None:
+            return bool(np.all(obs >= self._obs_low) and np.all(obs <= self._obs_high))
+        return True
+
+    def _clean_history(self):
+        """States and actions of the last ``window - 1`` clean contiguous steps, or None."""
+        need = self.window - 1
+        hist = self._history
+        if need == 0:
+            return (np.empty((0, self._n_obs + self._n_act)), np.empty((0, self._n_act)))
+        if len(hist) < need or hist[-1][0] != self._steps - 1:
+            return None
+        items = list(hist)[-need:]
+        if items[-1][0] - items[0][0] != need - 1:
+            return None
+        return (np.array([s for _, s, _ in items]), np.array([a for _, _, a in items]))
+
+    # ---------------------------------------------------------------- learning
+    def observe(self, transition):
+        k = self._steps
+        self._steps += 1
+        self.train_env_steps += 1
+        action = np.asarray(transition.action, dtype=float).reshape(-1)
+        obs = np.asarray(transition.obs, dtype=float).reshape(-1)
+        next_obs = np.asarray(transition.next_obs, dtype=float).reshape(-1)
+        prev = self._act_prev if self._act_prev is not None else self._last_action
+        self._act_prev = None
+        clean = (self._valid(obs) and self._valid(next_obs)
+                 and action.shape == (self._n_act,) and np.all(np.isfinite(action))
+                 and np.all(np.isfinite(prev)))
+        if clean:
+            self._data.append((k, k // self.steps_per_day, obs.copy(), prev.copy(),
+                               action.copy(), next_obs.copy()))
+            self._history.append((k, np.concatenate([obs, prev]), action.copy()))
+            self._drop_old_days()
+        else:
+            self._history.clear()
+        if action.shape == (self._n_act,) and np.all(np.isfinite(action)):
+            self._last_action = action.copy()
+        if self._steps >= self._next_train:
+            self._train()
+
+    def _drop_old_days(self):
+        capacity = self.dataset_days * self.steps_per_day
+        while len(self._data) > capacity:
+            oldest = self._data[0][1]
+            while self._data and self._data[0][1] == oldest:
+                self._data.popleft()
+
+    def dataset_segments(self):
+        """Contiguous runs of clean steps within one day, as (states, actions) pairs."""
+        segments, run = [], []
+
+        def close():
+            if run:
+                obs = [r[2] for r in run] + [run[-1][5]]
+                acts = np.array([r[4] for r in run])
+                segments.append((make_states(np.array(obs), acts, run[0][3]), acts))
+
+        for rec in self._data:
+            if run and (rec[0] != run[-1][0] + 1 or rec[1] != run[-1][1]):
+                close()
+                run = []
+            run.append(rec)
+        close()
+        return segments
+
+    def dataset_steps(self) -> int:
+        """Clean transitions held in the FIFO."""
+        return len(self._data)
+
+    def _train(self):
+        segments = self.dataset_segments()
+        data = (WindowDataset(segments, window=self.window, segment_steps=self.steps_per_day)
+                if segments else None)
+        if data is None or len(data) < 2:
+            self._next_train = self._steps + 1     # not enough clean windows yet: try again
+            return
+        self._next_train = self._steps + self._retrain_steps
+        previous_norm = self.net.normalizer
+        run_seed = self._seed + 7919 * self.trainings
+        with torch.random.fork_rng(devices=self._rng_devices()):
+            torch.manual_seed(run_seed)
+            report = train(self.net, data, epochs=self.epochs, batch=128, lr=1e-3, split=0.8,
+                           seed=run_seed)
+        self.trainings += 1
+        self.reports.append(report)
+        if report.diverged:
+            self.training_failures += 1
+            if report.epochs == 0 and previous_norm is not None:
+                self.net.normalizer = previous_norm     # weights unchanged: keep their stats
+        if report.epochs > 0 or (self.trained and not report.diverged):
+            self.trained = True
+        if self.trained and self.planner is None:
+            self.planner = ShootingMPC(self.net, self.spec, horizon=self.horizon,
+                                       candidates=self.candidates, gamma=self.gamma,
+                                       method=self.method, threads=self.threads,
+                                       seed=self._seed)

@@ -1,0 +1,176 @@
+"""The ``mbrl`` controller (Algorithm 1), at tiny sizes so it runs on CPU in seconds."""
+import numpy as np
+import pytest
+
+import plants
+import toolkit
+from controllers.neural import mbrl as mbrl_module
+from controllers.neural.mbrl import MBRLController
+from plants.datacenter import DataCenterPlant
+from plants.spec import Transition
+
+SMALL = dict(init_steps=96 * 2, epochs=2, candidates=256, window=5, horizon=3, hidden=8,
+             dataset_days=3, retrain_every_days=1, device="cpu")
+SCENARIO = toolkit.Scenario(city="SF", days=4)
+SPEC = DataCenterPlant.plant_spec
+ACTIONS = list(SPEC.action_names)
+
+
+def _applied(result):
+    return result.trajectory[ACTIONS].to_numpy()
+
+
+@pytest.fixture(scope="module")
+def runs():
+    ctrl = MBRLController(**SMALL)
+    learned = toolkit.rollout("datacenter", ctrl, SCENARIO)
+    pid = toolkit.rollout("datacenter", "pid", SCENARIO)
+    return ctrl, learned, pid
+
+
+def test_options_are_validated():
+    with pytest.raises(TypeError):
+        MBRLController(epoch=3)
+    for bad in (dict(init_steps=0), dict(epochs=1.5), dict(window=3, horizon=4),
+                dict(gamma=0.0), dict(gamma=1.5), dict(candidates=True),
+                dict(default="no-such-controller"), dict(default="mbrl"),
+                dict(method="exact"), dict(dataset_days=-1)):
+        with pytest.raises(ValueError):
+            MBRLController(**bad)
+    ctrl = MBRLController()
+    assert (ctrl.init_steps, ctrl.dataset_days, ctrl.retrain_every_days, ctrl.epochs,
+            ctrl.window, ctrl.horizon, ctrl.candidates, ctrl.hidden, ctrl.gamma,
+            ctrl.default) == (65 * 96, 120, 7, 30, 20, 5, 8192, 32, 0.95, "pid")
+    assert ctrl.name == "mbrl" and ctrl.needs_model is False
+
+
+def test_protocol_on_the_plant():
+    env = plants.make("datacenter", days=2)
+    ctrl = MBRLController(**dict(SMALL, init_steps=96, dataset_days=1))
+    obs, info = env.reset(seed=1)
+    ctrl.reset(env.plant_spec, None, 1)
+    for k in range(env.n_steps):
+        action = ctrl.act(obs, info)
+        assert action.shape == (SPEC.n_act,) and np.all(np.isfinite(action))
+        assert np.all(action >= SPEC.low - 1e-9) and np.all(action <= SPEC.high + 1e-9)
+        next_obs, reward, term, trunc, next_info = env.step(action)
+        ctrl.observe(Transition(obs, action, reward, next_obs, term, trunc, next_info))
+        obs, info = next_obs, next_info
+        if term or trunc:
+            break
+    assert ctrl.train_env_steps == env.n_steps == 192
+    assert ctrl.trainings == 2 and ctrl.trained
+    assert ctrl.dataset_steps() <= 96               # FIFO of one day
+    assert [e["phase"] for e in ctrl.log[:96]] == ["initial"] * 96
+    assert {e["phase"] for e in ctrl.log[96:]} == {"mpc"}
+    assert all(np.isfinite(e["plan_cost"]) and e["decision_ms"] >= 0 for e in ctrl.log[96:])
+    # a non-finite observation: previous action held, counted, the network never sees it
+    held = ctrl.act(np.full(SPEC.n_obs, np.nan), {"previous_action": action})
+    np.testing.assert_array_equal(held, action)
+    assert ctrl.sensor_faults == 1 and ctrl.log[-1]["phase"] == "fault"
+
+
+def test_out_of_range_observation_is_a_fault():
+    with pytest.raises(ValueError):
+        MBRLController(obs_range=([0.0, 1.0], [1.0, 0.0]))
+    low = [np.nan, 0.0, 0.0, 0.0, 0.0]
+    high = [np.nan, 60.0, 60.0, np.nan, np.nan]
+    ctrl = MBRLController(**dict(SMALL, obs_range=(low, high)))
+    ctrl.reset(SPEC, None, 0)
+    prev = np.array(SPEC.nominal_action)
+    obs = np.array([10.0, 23.0, 23.0, 9e4, 4e3])
+    assert np.all(np.isfinite(ctrl.act(obs, {"previous_action": prev})))
+    assert ctrl.sensor_faults == 0
+    bad = obs.copy()
+    bad[2] = 85.0                                        # a stuck sensor far off the scale
+    np.testing.assert_array_equal(ctrl.act(bad, {"previous_action": prev}), prev)
+    assert ctrl.sensor_faults == 1 and ctrl.log[-1]["phase"] == "fault"
+    with pytest.raises(ValueError):
+        MBRLController(obs_range=([0.0], [1.0])).reset(SPEC, None, 0)
+
+
+def test_initial_phase_is_the_pid_then_the_planner(runs):
+    ctrl, learned, pid = runs
+    n0 = SMALL["init_steps"]
+    np.testing.assert_array_equal(_applied(learned)[:n0], _applied(pid)[:n0])
+    # trained at 2 days, then after every further day (3 and 4)
+    assert ctrl.trainings == 3 and ctrl.training_failures == 0
+    assert all(r.epochs == SMALL["epochs"] and not r.diverged for r in ctrl.reports)
+    assert [e["phase"] for e in ctrl.log[:n0]] == ["initial"] * n0
+    assert {e["phase"] for e in ctrl.log[n0:]} == {"mpc"}
+    after = _applied(learned)[n0:]
+    assert not np.allclose(after, _applied(pid)[n0:])       # the planner, not the PID
+    assert learned.train_env_steps == ctrl.train_env_steps == len(learned.trajectory) == 384
+    assert ctrl.dataset_steps() == 3 * 96                   # FIFO: the last three days
+
+
+def test_planned_actions_respect_bounds_and_rate_limits(runs):
+    _, learned, _ = runs
+    traj = learned.trajectory
+    assert not traj["intervened"].any()
+    req = traj[[f"{a}_req" for a in ACTIONS]].to_numpy()
+    np.testing.assert_array_equal(req, _applied(learned))
+    a = _applied(learned)
+    assert np.all(a >= SPEC.low) and np.all(a <= SPEC.high)
+    steps = np.diff(np.vstack([SPEC.nominal_action, a]), axis=0)
+    assert np.all(np.abs(steps) <= SPEC.max_change + 1e-9)
+
+
+def test_same_seed_same_trajectory(runs):
+    _, learned, _ = runs
+    again = toolkit.rollout("datacenter", MBRLController(**SMALL), SCENARIO)
+    cols = [c for c in learned.trajectory.columns if c != "decision_ms"]
+    np.testing.assert_array_equal(again.trajectory[cols].to_numpy(),
+                                  learned.trajectory[cols].to_numpy())
+
+
+class _DropoutPlant(DataCenterPlant):
+    """The data center with one sensor dropout: T_west is NaN after step ``FAULT``."""
+
+    FAULT = 250
+
+    def step(self, action):
+        obs, reward, term, trunc, info = super().step(action)
+        if info["step"] == self.FAULT:
+            obs = np.array(obs, dtype=float)
+            obs[1] = np.nan
+        return obs, reward, term, trunc, info
+
+
+def test_nan_observation_holds_the_action_and_is_kept_out_of_the_data():
+    ctrl = MBRLController(**SMALL)
+    result = toolkit.rollout(lambda **kw: _DropoutPlant(**kw), ctrl,
+                             toolkit.Scenario(city="SF", days=3))
+    f = _DropoutPlant.FAULT
+    a = _applied(result)
+    assert ctrl.sensor_faults == 1
+    assert ctrl.log[f]["phase"] == "fault"
+    np.testing.assert_array_equal(a[f], a[f - 1])                    # held
+    # the planner needs window - 1 clean steps again; the warm PID bridges the gap
+    assert [e["phase"] for e in ctrl.log[f + 1:f + SMALL["window"]]] == \
+        ["recovering"] * (SMALL["window"] - 1)
+    assert ctrl.log[f + SMALL["window"]]["phase"] == "mpc"
+    assert np.all(np.isfinite(a)) and not result.trajectory["intervened"].any()
+    assert ctrl.train_env_steps == 288
+    # both transitions touching the NaN are skipped; no window in the data contains it
+    assert ctrl.dataset_steps() == 288 - 2
+    for states, actions in ctrl.dataset_segments():
+        assert np.all(np.isfinite(states)) and np.all(np.isfinite(actions))
+    assert ctrl.trainings == 2 and ctrl.training_failures == 0
+
+
+def test_diverged_training_is_counted_and_the_default_keeps_acting(monkeypatch):
+    real_train = mbrl_module.train
+
+    def diverging(model, data, **kw):
+        report = real_train(model, data, **dict(kw, epochs=0))
+        report.diverged, report.message = True, "non-finite loss in epoch 1"
+        return report
+
+    monkeypatch.setattr(mbrl_module, "train", diverging)
+    ctrl = MBRLController(**SMALL)
+    result = toolkit.rollout("datacenter", ctrl, toolkit.Scenario(city="SF", days=3))
+    pid = toolkit.rollout("datacenter", "pid", toolkit.Scenario(city="SF", days=3))
+    assert ctrl.training_failures == ctrl.trainings == 2 and not ctrl.trained
+    # no good weights ever: the default controller acted throughout
+    np.testing.assert_array_equal(_applied(result), _applied(pid))

@@ -254,3 +254,26 @@ def test_regret_columns_appear_with_an_oracle():
     res = toolkit.compare("datacenter", ["pid"], DAY, progress=False)
     assert res.table["regret_vs_oracle"].isna().all()
     assert "regret_vs_oracle" not in res.summary().columns
+
+
+def test_learning_days_run_before_the_scored_period_and_are_not_scored():
+    scenario = toolkit.Scenario(city="SF", days=1, train_days=2)
+    res = toolkit.compare("datacenter", ["pid"], scenario, progress=False)
+    traj = res.trajectories
+    assert len(traj) == 3 * 96
+    assert list(traj["phase"].value_counts().sort_index()) == [96, 192]   # score, train
+    scored = traj[traj["phase"] == "score"]
+    assert res.table.loc[0, "energy_kwh"] == pytest.approx(metrics.energy_kwh(scored, DC))
+    whole = metrics.energy_kwh(traj, DC)
+    assert whole > 2 * res.table.loc[0, "energy_kwh"]
+    assert "train2" in res.table.loc[0, "scenario"]
+
+
+def test_a_learner_learns_in_the_learning_days():
+    from controllers.neural.mbrl import MBRLController
+    small = dict(init_steps=96, epochs=1, candidates=64, window=5, horizon=2, hidden=8,
+                 dataset_days=2, retrain_every_days=1, threads=1)
+    res = toolkit.compare("datacenter", {"mbrl": MBRLController(**small)},
+                          toolkit.Scenario(city="SF", days=1, train_days=1), progress=False)
+    assert res.table.loc[0, "train_env_steps"] == 2 * 96
+    assert res.table.loc[0, "steps"] == 2 * 96

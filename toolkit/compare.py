@@ -70,7 +70,11 @@ def run_task(task: RolloutTask, progress=None) -> tuple[dict, pd.DataFrame]:
     result = rollout(task.plant, controller, task.scenario, progress=progress, label=task.label)
     row = {"plant": result.spec.name, "scenario": result.scenario, "controller": task.label,
            "is_oracle": bool(getattr(controller, "is_oracle", False))}
-    row.update(metrics.kpis(result.trajectory, result.spec, result.train_env_steps))
+    scored = result.trajectory[result.trajectory["phase"] == "score"]
+    if scored.empty:
+        raise RolloutError(f"controller {task.label!r} on scenario {result.scenario!r}: the "
+                           "episode ended before the scored period began")
+    row.update(metrics.kpis(scored, result.spec, result.train_env_steps))
     row.update(steps=len(result.trajectory), wall_s=result.wall_s)
     traj = result.trajectory
     traj.insert(0, "controller", task.label)

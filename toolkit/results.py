@@ -93,6 +93,10 @@ class Results:
                 part = traj[traj["controller"] == c]
                 ax.plot(part["time_s"] / 86400.0, part[zone], color=colors[c], lw=1, label=c)
             ax.axhspan(lo, hi, color="green", alpha=0.1, label="comfort band")
+            learning = traj[traj["phase"] == "train"] if "phase" in traj else traj.iloc[:0]
+            if not learning.empty:
+                ax.axvspan(learning["time_s"].min() / 86400.0, learning["time_s"].max() / 86400.0,
+                           color="grey", alpha=0.12, label="learning (not scored)")
             ax.set_ylabel(f"{zone} [{unit[zone]}]")
         axes[0].legend(loc="upper right", fontsize=8, ncol=min(4, len(controllers) + 1))
         axes[0].set_title(f"{spec.description} — {scenario}")

@@ -103,7 +103,8 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     RolloutResult
         ``trajectory`` columns: ``step``, ``time_s``, one column per observation (interval
         averages over the step), per applied action, per requested action (``<name>_req``),
-        per disturbance (``d_<name>``), ``reward``, ``intervened`` and ``decision_ms``.
+        per disturbance (``d_<name>``), ``reward``, ``intervened``, ``decision_ms`` and
+        ``phase`` (``"train"`` during the scenario's learning days, then ``"score"``).
 
     Raises
     ------
@@ -191,6 +192,8 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     columns.update({f"d_{nm}": dist_log[:used, i] for i, nm in enumerate(dnames)})
     columns.update(reward=reward_log[:used], intervened=intervened_log[:used],
                    decision_ms=decision_ms[:used])
+    train_steps = int(round(scenario.train_days * 86400.0 / dt))
+    columns["phase"] = np.where(steps < train_steps, "train", "score")
     traj = pd.DataFrame(columns)
     return RolloutResult(trajectory=traj, spec=spec, controller=name, scenario=scenario.name,
                          train_env_steps=int(getattr(controller, "train_env_steps", 0) or 0),

@@ -21,6 +21,10 @@ class Scenario:
         Day of the year the scored period starts (0 = 1 January).
     days : float
         Length of the scored period, days.
+    train_days : float
+        Days of learning before the scored period (default 0). The plant runs from
+        ``start_day`` for ``train_days + days``; learners learn throughout, and the KPIs cover
+        only the last ``days`` (the trajectory's ``phase`` column says which is which).
     seed : int
         Seed of the plant's random draws (IT-load noise, ...) and of the controller.
     label : str, optional
@@ -34,6 +38,7 @@ class Scenario:
     start_day: int = 0
     days: float = 7.0
     seed: int = 0
+    train_days: float = 0.0
     label: str | None = None
     plant_options: Mapping[str, Any] = field(default_factory=dict)
 
@@ -45,6 +50,8 @@ class Scenario:
         if int(self.start_day) != self.start_day or self.start_day < 0:
             raise ValueError(f"Scenario.start_day must be a non-negative integer, "
                              f"got {self.start_day!r}")
+        if not (isinstance(self.train_days, (int, float)) and self.train_days >= 0):
+            raise ValueError(f"Scenario.train_days must be >= 0, got {self.train_days!r}")
         if int(self.seed) != self.seed:
             raise ValueError(f"Scenario.seed must be an integer, got {self.seed!r}")
         for key in ("city", "weather", "days", "start_day"):
@@ -64,11 +71,13 @@ class Scenario:
             where = self.city or "default"
         hours = self.days * 24.0
         length = f"{self.days:g}" if hours >= 24 or hours != round(hours) else f"{hours:g}h"
-        return f"{where} d{self.start_day}+{length} s{self.seed}"
+        train = f" train{self.train_days:g}" if self.train_days else ""
+        return f"{where} d{self.start_day}+{length}{train} s{self.seed}"
 
     def plant_kwargs(self) -> dict:
         """Keyword options that build the plant for this scenario."""
-        kwargs = dict(self.plant_options, days=self.days, start_day=int(self.start_day))
+        kwargs = dict(self.plant_options, days=self.train_days + self.days,
+                      start_day=int(self.start_day))
         if self.city is not None:
             kwargs["city"] = self.city
         if self.weather is not None:

@@ -9,6 +9,15 @@ from controllers.base import Controller
 from plants.spec import Transition
 
 
+# Learners at test size: their defaults are the paper's (PPO trains ~20 simulated years).
+SMALL = {"ppo": dict(train_timesteps=256, n_steps=128, batch_size=64, n_epochs=1,
+                     train_days=1)}
+
+
+def make_small(name):
+    return controllers.make(name, **SMALL.get(name, {}))
+
+
 def _needs_model(name):
     return bool(getattr(controllers.controller_class(name), "needs_model", False))
 
@@ -48,7 +57,7 @@ def _model_for(ctrl, env):
 
 @pytest.mark.parametrize("controller_name, plant_name", PAIRS)
 def test_controller_follows_the_protocol(controller_name, env):
-    ctrl = controllers.make(controller_name)
+    ctrl = make_small(controller_name)
     assert isinstance(ctrl, Controller)
     assert isinstance(ctrl.name, str) and ctrl.name
     spec = env.plant_spec
@@ -68,7 +77,7 @@ def test_controller_follows_the_protocol(controller_name, env):
 @pytest.mark.parametrize("controller_name, plant_name", PAIRS)
 def test_controller_is_deterministic_for_a_seed(controller_name, env):
     def actions():
-        ctrl = controllers.make(controller_name)
+        ctrl = make_small(controller_name)
         model = _model_for(ctrl, env)
         obs, info = env.reset(seed=2)
         ctrl.reset(env.plant_spec, model, 2)

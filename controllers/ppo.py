@@ -1,0 +1,463 @@
+"""PPO baseline of the paper (model-free RL with stable-baselines3) behind the controller protocol.
+
+The paper compares its model-based method with PPO trained on the same simulator and reward
+(FACTS.md §1). :class:`PPOController` trains a stable-baselines3 ``PPO`` agent on a gymnasium
+wrapper of a toolkit plant, :class:`DeltaActionEnv`, which exposes the paper's *safety-aware*
+action space ``a(t) = clip(a(t-1) + Δ·z, low, high)``, ``z ∈ [-1, 1]^n_act`` (Δ = the plant's
+rate limit) and a normalised observation joined with the normalised previous action (5 + 4 = 9
+values on the data center). At :meth:`PPOController.act` the same vector is built from the
+observation and ``info["previous_action"]``, the policy's deterministic ``z`` is mapped to an
+absolute action, so actions are always inside the bounds and the rate limit.
+
+Training is expensive (the paper: 100 iterations of 7008 steps, ~20 simulated years), so:
+
+* call :meth:`PPOController.train` once before :func:`toolkit.compare`; copies made by
+  ``compare`` share the trained policy and do not retrain;
+* or let :meth:`~PPOController.reset` train with ``train_timesteps`` when no policy exists
+  (trainings are cached in this process by their configuration, so the copies ``compare``
+  makes for several scenarios train only once);
+* or load a saved policy with ``policy_path=`` (see :meth:`PPOController.save`).
+
+Requires the ``rl`` extra: ``pip install hvac-control-toolkit[rl]`` (stable-baselines3 >= 2.3).
+
+>>> from controllers.ppo import PPOController
+>>> ppo = PPOController(train_timesteps=7008 * 10)       # doctest: +SKIP
+>>> ppo.train("datacenter", city="SF")                     # doctest: +SKIP
+>>> toolkit.compare("datacenter", {"ppo": ppo, "pid": "pid"})   # doctest: +SKIP
+"""
+from __future__ import annotations
+
+import copy
+import io
+import inspect
+from typing import Any, Mapping
+
+import gymnasium as gym
+import numpy as np
+
+import plants
+from plants.spec import PlantSpec
+
+from .base import BaseController
+
+__all__ = ["PPOController", "DeltaActionEnv", "ObsNormaliser", "PAPER_PPO"]
+
+#: The PPO settings of the paper's published code (FACTS.md §1).
+PAPER_PPO = dict(n_steps=7008, batch_size=128, n_epochs=4, learning_rate=5e-3, gamma=0.95,
+                 gae_lambda=0.98, clip_range=0.2, ent_coef=0.01, vf_coef=1.0,
+                 max_grad_norm=0.5)
+
+_TEMPERATURE_SCALE = {"degC": 30.0, "°C": 30.0, "C": 30.0, "K": 30.0, "degF": 54.0, "°F": 54.0,
+                      "F": 54.0}
+
+# Trained models of this process, keyed by the training configuration (see PPOController.reset).
+_CACHE: dict = {}
+
+
+def _require_sb3():
+    try:
+        import stable_baselines3
+    except ImportError as exc:      # pragma: no cover - depends on the installation
+        raise ImportError("the 'ppo' controller needs stable-baselines3: "
+                          "pip install 'hvac-control-toolkit[rl]' "
+                          "(or pip install 'stable-baselines3>=2.3')") from exc
+    return stable_baselines3
+
+
+def delta_scale(spec: PlantSpec) -> np.ndarray:
+    """Δ of the safety-aware action space: the rate limit, or the whole range where unlimited."""
+    dmax = spec.max_change
+    return np.where(np.isfinite(dmax), dmax, spec.high - spec.low)
+
+
+def delta_to_action(z, previous, spec: PlantSpec) -> np.ndarray:
+    """``clip(previous + Δ·clip(z, -1, 1), low, high)`` in plant units."""
+    z = np.clip(np.asarray(z, dtype=float).reshape(spec.n_act), -1.0, 1.0)
+    return np.clip(np.asarray(previous, dtype=float) + delta_scale(spec) * z,
+                   spec.low, spec.high)
+
+
+class ObsNormaliser:
+    """``[(obs - offset) / scale, (a_prev - mid) / half_range]``: the policy's input.
+
+    ``offset``/``scale`` default to the paper's values on the data-center family
+    (``(x - [tc, tc, tc, 1e5, 5e3]) / [30, 30, 30, 1e5, 1e4]``, tc = comfort target). For other
+    plants: temperatures (by unit) are centred on the mean comfort target and scaled by a 30 K
+    span; every other observation uses the mean and spread seen in ``probe`` (observations of
+    a short run at the nominal action), or 0 / 1 without one. The previous action is mapped
+    from its bounds to [-1, 1].
+    """
+
+    def __init__(self, spec: PlantSpec, offset=None, scale=None, probe: np.ndarray | None = None):
+        n = spec.n_obs
+        targets = list(spec.comfort_target.values())
+        tc = float(np.mean(targets)) if targets else 0.0
+        if spec.family == "datacenter" and spec.observation_names == (
+                "T_out", "T_west", "T_east", "P_ite", "P_hvac"):
+            off = np.array([tc, tc, tc, 1e5, 5e3])
+            sc = np.array([30.0, 30.0, 30.0, 1e5, 1e4])
+        else:
+            off, sc = np.zeros(n), np.ones(n)
+            for i, unit in enumerate(spec.observation_units):
+                if unit in _TEMPERATURE_SCALE and targets:
+                    off[i], sc[i] = tc, _TEMPERATURE_SCALE[unit]
+                elif probe is not None and len(probe):
+                    col = np.asarray(probe, dtype=float)[:, i]
+                    off[i] = col.mean()
+                    sc[i] = max(col.std(), 0.1 * abs(col.mean()), 1e-6)
+        self.offset = off if offset is None else np.broadcast_to(
+            np.asarray(offset, dtype=float), (n,)).copy()
+        self.scale = sc if scale is None else np.broadcast_to(
+            np.asarray(scale, dtype=float), (n,)).copy()
+        if not (np.all(np.isfinite(self.offset)) and np.all(np.isfinite(self.scale))
+                and np.all(self.scale > 0)):
+            raise ValueError(f"observation normalisation must be finite with positive scales, "
+                             f"got offset {self.offset}, scale {self.scale}")
+        self.mid = (spec.high + spec.low) / 2.0
+        self.half = (spec.high - spec.low) / 2.0
+
+    @property
+    def size(self) -> int:
+        return len(self.offset) + len(self.mid)
+
+    def __call__(self, obs, previous_action) -> np.ndarray:
+        o = (np.asarray(obs, dtype=float) - self.offset) / self.scale
+        a = (np.asarray(previous_action, dtype=float) - self.mid) / self.half
+        return np.concatenate([o, a]).astype(np.float32)
+
+
+class DeltaActionEnv(gym.Env):
+    """A toolkit plant as the paper's RL environment: delta actions, normalised observations.
+
+    Parameters
+    ----------
+    env : plants.base.PlantEnv
+        The plant (any registered plant; its ``step`` returns the paper's reward on the data
+        center).
+    normaliser : ObsNormaliser, optional
+        Default: :class:`ObsNormaliser` of the plant's spec.
+
+    The action space is ``Box(-1, 1, (n_act,))``; ``step(z)`` applies
+    ``clip(a_prev + Δ·z, low, high)`` (Δ = the spec's rate limit) and returns the plant's
+    reward. Observations are ``normaliser(obs, a_prev)``; ``info`` is the plant's, with
+    ``"action"`` (the absolute action applied) added.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, env, normaliser: ObsNormaliser | None = None):
+        super().__init__()
+        self.env = env
+        self.spec_ = env.plant_spec
+        self.normaliser = normaliser or ObsNormaliser(self.spec_)
+        n = self.normaliser.size
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (self.spec_.n_act,), np.float32)
+        self.previous_action = np.array(self.spec_.nominal_action, dtype=float)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.previous_action = np.asarray(info["previous_action"], dtype=float).copy()
+        return self.normaliser(obs, self.previous_action), info
+
+    def to_action(self, z) -> np.ndarray:
+        """Absolute action for delta ``z`` from the current previous action."""
+        return delta_to_action(z, self.previous_action, self.spec_)
+
+    def step(self, z):
+        action = self.to_action(z)
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.previous_action = np.asarray(info["previous_action"], dtype=float).copy()
+        info = dict(info, action=action)
+        return (self.normaliser(obs, self.previous_action), float(reward), bool(terminated),
+                bool(truncated), info)
+
+    def close(self):
+        self.env.close()
+
+
+def _build_plant(plant, city, days, start_day):
+    """A plant from a registry name or a factory (called with ``city``/``days`` if it takes
+    keyword arguments)."""
+    kwargs = dict(days=days, start_day=start_day)
+    if city is not None:
+        kwargs["city"] = city
+    if isinstance(plant, str):
+        return plants.make(plant, **kwargs)
+    if callable(plant):
+        try:
+            takes_args = bool(inspect.signature(plant).parameters)
+        except (TypeError, ValueError):
+            takes_args = True
+        return plant(**kwargs) if takes_args else plant()
+    raise TypeError(f"plant must be a registry name or a factory, got {plant!r}")
+
+
+class PPOController(BaseController):
+    """Proximal policy optimisation (stable-baselines3) in the safety-aware delta space.
+
+    Options
+    -------
+    train_timesteps : int
+        Environment steps ``reset`` trains for when no trained policy exists. Default
+        ``7008 * 100`` = 700 800 steps, the paper's 100 iterations (~20 simulated years at
+        15-min steps; tens of minutes on a laptop CPU).
+    n_steps, batch_size, n_epochs, learning_rate, gamma, gae_lambda, clip_range, ent_coef,
+    vf_coef, max_grad_norm :
+        PPO settings; defaults are the paper's (:data:`PAPER_PPO`).
+    policy_kwargs : dict, optional
+        Passed to stable-baselines3 (e.g. ``{"net_arch": [64, 64]}``); default SB3's MLP.
+    train_plant : str, optional
+        Registry name of the plant ``reset`` trains on; default ``spec.name`` of the plant it is
+        reset for (e.g. set ``"datacenter"`` to score on ``datacenter-eplus`` with a policy
+        trained on the fast model).
+    train_city : str
+        Weather of the training plant (default ``"SF"``).
+    train_days : float
+        Episode length of the training plant in days (default 365: one year per episode).
+    train_start_day : int
+        Day of the year training episodes start (default 0).
+    seed : int
+        Seed of the training (policy initialisation, sampling, plant noise). Default 0.
+    device : str
+        Torch device for training and inference (default ``"cpu"``).
+    policy_path : str, optional
+        A policy saved by :meth:`save` (or ``PPO.save``); loaded instead of training.
+    obs_offset, obs_scale : sequence, optional
+        Override the observation normalisation (see :class:`ObsNormaliser`).
+    cache : bool
+        Share trainings made by ``reset`` within this process between controllers with the same
+        configuration (default True), so the copies :func:`toolkit.compare` makes train once.
+    verbose : int
+        stable-baselines3 verbosity (default 0).
+
+    ``train_env_steps`` counts the environment steps the policy was trained on;
+    ``learning_curve`` lists ``(env steps, mean reward per step)`` of every PPO iteration of
+    the last training (reward against environment steps, as in the paper's figure). The
+    scenario seed given to ``reset`` does not change the policy (the option ``seed`` does), so
+    every scenario faces the same trained agent. Observations
+    with NaN (sensor dropout) never reach the policy: the controller holds the previous action,
+    counts the event in ``invalid_observations``.
+    """
+
+    name = "ppo"
+    needs_model = False
+    OPTIONS = dict(train_timesteps=7008 * 100, **PAPER_PPO, policy_kwargs=None,
+                   train_plant=None, train_city="SF", train_days=365.0, train_start_day=0,
+                   seed=0,
+                   device="cpu", policy_path=None, obs_offset=None, obs_scale=None,
+                   cache=True, verbose=0)
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        for key in ("train_timesteps", "n_steps", "batch_size", "n_epochs"):
+            value = getattr(self, key)
+            if int(value) != value or value < 1:
+                raise ValueError(f"controller {self.name!r}: {key} must be a positive integer, "
+                                 f"got {value!r}")
+            setattr(self, key, int(value))
+        if not (isinstance(self.train_days, (int, float)) and self.train_days > 0):
+            raise ValueError(f"controller {self.name!r}: train_days must be positive, "
+                             f"got {self.train_days!r}")
+        self._model = None          # the SB3 PPO, shared (read-only) between copies
+        self._normaliser: ObsNormaliser | None = None
+        self._trained_for: str | None = None    # plant name the policy was trained on
+        self.invalid_observations = 0
+        self.learning_curve: list[tuple[int, float]] = []
+
+    # ------------------------------------------------------------------ copying / pickling
+    def __deepcopy__(self, memo):
+        # The trained policy is only read after training: copies (compare makes one per
+        # rollout) share it instead of duplicating the network and its optimiser.
+        new = object.__new__(type(self))
+        memo[id(self)] = new
+        for key, value in self.__dict__.items():
+            new.__dict__[key] = value if key == "_model" else copy.deepcopy(value, memo)
+        return new
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        if state.get("_model") is not None:      # SB3 objects pickle badly: ship the zip bytes
+            buf = io.BytesIO()
+            state["_model"].save(buf)
+            state["_model"] = None
+            state["_model_bytes"] = buf.getvalue()
+        return state
+
+    def __setstate__(self, state):
+        data = state.pop("_model_bytes", None)
+        self.__dict__.update(state)
+        if data is not None:
+            from stable_baselines3 import PPO
+            self._model = PPO.load(io.BytesIO(data), device=self.device)
+
+    # ----------------------------------------------------------------------- training
+    @property
+    def trained(self) -> bool:
+        return self._model is not None
+
+    def _ppo_kwargs(self) -> dict:
+        return {k: getattr(self, k) for k in PAPER_PPO}
+
+    def make_env(self, plant, city=None, days=None, start_day=None) -> DeltaActionEnv:
+        """The training environment: :class:`DeltaActionEnv` around a fresh ``plant``."""
+        env = _build_plant(plant, self.train_city if city is None else city,
+                           self.train_days if days is None else days,
+                           self.train_start_day if start_day is None else start_day)
+        spec = env.plant_spec
+        probe = None
+        if spec.family != "datacenter" and (self.obs_offset is None or self.obs_scale is None):
+            obs, _ = env.reset(seed=self.seed)
+            rows = [obs]
+            for _ in range(min(env.n_steps, env.steps_per_day) - 1):
+                obs, *_ = env.step(spec.nominal_action)
+                rows.append(obs)
+            probe = np.asarray(rows)
+        return DeltaActionEnv(env, ObsNormaliser(spec, self.obs_offset, self.obs_scale, probe))
+
+    def train(self, plant="datacenter", city: str | None = None, days: float | None = None,
+              total_timesteps: int | None = None, start_day: int | None = None,
+              seed: int | None = None, callback=None) -> "PPOController":
+        """Train a fresh PPO policy on ``plant`` (a registry name or a factory).
+
+        Parameters
+        ----------
+        plant : str or callable
+            The plant to train on; default ``"datacenter"``.
+        city, days, start_day :
+            Training weather and episode length; default the options ``train_city``,
+            ``train_days``, ``train_start_day``.
+        total_timesteps : int, optional
+            Default the option ``train_timesteps``.
+        seed : int, optional
+            Default the option ``seed``.
+        callback : optional
+            A stable-baselines3 callback (e.g. to record the learning curve).
+
+        Returns ``self``; ``train_env_steps`` becomes the number of steps trained.
+        """
+        sb3 = _require_sb3()
+        from stable_baselines3.common.utils import set_random_seed
+        seed = self.seed if seed is None else int(seed)
+        total = self.train_timesteps if total_timesteps is None else int(total_timesteps)
+        env = self.make_env(plant, city, days, start_day)
+        set_random_seed(seed, using_cuda=str(self.device).startswith("cuda"))
+        model = sb3.PPO("MlpPolicy", env, seed=seed, device=self.device, verbose=self.verbose,
+                        policy_kwargs=self.policy_kwargs, **self._ppo_kwargs())
+        curve = _CurveCallback()
+        model.learn(total_timesteps=total, progress_bar=False,
+                    callback=curve if callback is None else [curve, callback])
+        self.learning_curve = curve.points
+        env.close()
+        self._model = model
+        self._normaliser = env.normaliser
+        self._trained_for = env.spec_.name
+        self.train_env_steps = int(model.num_timesteps)
+        return self
+
+    def save(self, path) -> None:
+        """Save the trained policy (stable-baselines3 zip) and its normalisation."""
+        if self._model is None:
+            raise RuntimeError("nothing to save: train() the controller first")
+        self._model.save(path)
+        np.savez(_norm_path(path), offset=self._normaliser.offset,
+                 scale=self._normaliser.scale, train_env_steps=self.train_env_steps)
+
+    def load(self, path, spec: PlantSpec) -> "PPOController":
+        """Load a policy saved by :meth:`save` for plant ``spec``."""
+        from stable_baselines3 import PPO
+        self._model = PPO.load(path, device=self.device)
+        offset, scale = self.obs_offset, self.obs_scale
+        norm = _norm_path(path)
+        import os
+        if os.path.exists(norm):
+            data = np.load(norm)
+            offset = data["offset"] if offset is None else offset
+            scale = data["scale"] if scale is None else scale
+            self.train_env_steps = int(data["train_env_steps"])
+        else:
+            self.train_env_steps = int(self._model.num_timesteps)
+        self._normaliser = ObsNormaliser(spec, offset, scale)
+        self._trained_for = spec.name
+        return self
+
+    def _cache_key(self, plant_name: str):
+        return (self.train_plant or plant_name, self.train_city, float(self.train_days),
+                int(self.train_start_day),
+                int(self.train_timesteps), int(self.seed), str(self.device),
+                repr(self.policy_kwargs), repr(self.obs_offset), repr(self.obs_scale),
+                tuple(sorted(self._ppo_kwargs().items())))
+
+    # ------------------------------------------------------------------- the protocol
+    def reset(self, spec: PlantSpec, model=None, seed: int | None = None) -> None:
+        """Train (or load) unless a policy for this plant exists; then ready to act.
+
+        The policy is kept across resets; it is trained on ``plants.make(spec.name,
+        city=train_city, days=train_days)``. A policy trained on another plant than
+        ``spec.name`` is used if its input and output sizes fit (e.g. trained on
+        ``datacenter``, scored on ``datacenter-eplus``).
+        """
+        super().reset(spec, model, seed)
+        self.invalid_observations = 0
+        if self._model is None and self.policy_path is not None:
+            self.load(self.policy_path, spec)
+        if self._model is None:
+            key = self._cache_key(spec.name)
+            if self.cache and key in _CACHE:
+                self._model, self._normaliser, self.train_env_steps = _CACHE[key]
+                self._trained_for = spec.name
+            else:
+                self.train(self.train_plant or spec.name)
+                if self.cache:
+                    _CACHE[key] = (self._model, self._normaliser, self.train_env_steps)
+        n_in = self._normaliser.size
+        if (self._model.observation_space.shape != (n_in,) or n_in != spec.n_obs + spec.n_act
+                or self._model.action_space.shape != (spec.n_act,)):
+            raise ValueError(f"controller {self.name!r}: the policy was trained on "
+                             f"{self._trained_for!r} and does not fit plant {spec.name!r}")
+        self._previous = np.array(spec.nominal_action, dtype=float)
+
+    def act(self, obs: np.ndarray, info: Mapping[str, Any]) -> np.ndarray:
+        spec = self.spec
+        previous = np.asarray(info.get("previous_action", self._previous), dtype=float)
+        obs = np.asarray(obs, dtype=float)
+        if not (np.all(np.isfinite(obs)) and np.all(np.isfinite(previous))):
+            self.invalid_observations += 1
+            hold = previous if np.all(np.isfinite(previous)) else self._previous
+            self._previous = np.clip(hold, spec.low, spec.high)
+            return self._previous.copy()
+        x = self._normaliser(obs, previous)
+        z, _ = self._model.predict(x, deterministic=True)
+        action = delta_to_action(z, previous, spec)
+        self._previous = action
+        return action
+
+
+def _curve_callback_class():
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class CurveCallback(BaseCallback):
+        """Records (env steps, mean reward per step) at the end of every rollout."""
+
+        def __init__(self):
+            super().__init__()
+            self.points: list[tuple[int, float]] = []
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_end(self) -> None:
+            rewards = self.model.rollout_buffer.rewards
+            self.points.append((int(self.model.num_timesteps), float(np.mean(rewards))))
+
+    return CurveCallback
+
+
+def _CurveCallback():
+    return _curve_callback_class()()
+
+
+def _norm_path(path) -> str:
+    path = str(path)
+    return (path[:-4] if path.endswith(".zip") else path) + ".norm.npz"

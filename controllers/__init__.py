@@ -2,7 +2,7 @@
 
 >>> import controllers
 >>> controllers.names()
-['constant', 'rule-based', 'pid', 'lqr', 'lqr+observer', 'lqr+kalman', 'linear-mpc', 'nonlinear-mpc', 'mbrl', 'ppo']
+['constant', 'rule-based', 'pid', 'lqr', 'lqr+observer', 'lqr+kalman', 'linear-mpc', 'nonlinear-mpc', 'mbrl', 'mbrl-dagger', 'ppo']
 >>> ctrl = controllers.make("pid", kp=0.5)
 
 Every controller follows :class:`~controllers.base.Controller`: ``reset(spec, model, seed)``,
@@ -27,6 +27,7 @@ _REGISTRY = {
     "linear-mpc": "controllers.linear_mpc:LinearMPCController",
     "nonlinear-mpc": "controllers.nonlinear_mpc:NonlinearMPCController",
     "mbrl": "controllers.neural.mbrl:MBRLController",
+    "mbrl-dagger": "controllers.neural.dagger:DAggerController",
     "ppo": "controllers.ppo:PPOController",
 }
 

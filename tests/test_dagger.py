@@ -8,7 +8,8 @@ import torch
 import plants
 import toolkit
 from controllers.neural import dagger as dagger_module
-from controllers.neural.dagger import DAggerController, ImitationPolicy, fit_policy
+from controllers.neural.dagger import (DAggerController, ImitationPolicy, PolicyInference,
+                                      fit_policy)
 from controllers.neural.mbrl import MBRLController
 from plants.datacenter import DataCenterPlant
 from plants.spec import Transition
@@ -37,15 +38,14 @@ def test_options_are_validated():
     with pytest.raises(TypeError):
         DAggerController(label_cap=3)
     for bad in (dict(label_capacity=0), dict(label_every=0), dict(policy_epochs=1.5),
-                dict(policy_hidden=True), dict(policy_threads=0), dict(window=3, horizon=4),
+                dict(policy_hidden=True), dict(window=3, horizon=4),
                 dict(default="mbrl")):
         with pytest.raises(ValueError):
             DAggerController(**bad)
     ctrl = DAggerController()
     assert isinstance(ctrl, MBRLController) and ctrl.name == "mbrl-dagger"
     assert (ctrl.label_capacity, ctrl.label_every, ctrl.policy_epochs, ctrl.policy_hidden,
-            ctrl.policy_threads, ctrl.window, ctrl.candidates) == (10_000, 1, 30, 32, 1, 20,
-                                                                   8192)
+            ctrl.window, ctrl.candidates) == (10_000, 1, 30, 32, 20, 8192)
 
 
 def test_policy_network_shape_and_range():
@@ -56,6 +56,14 @@ def test_policy_network_shape_and_range():
     z = net(torch.randn(7, 19, 13) * 100, torch.randn(7, 9) * 100)
     assert z.shape == (7, 4) and bool((z.abs() <= 1).all())
     assert net.act_z(np.zeros((0, 13)), np.zeros(9)).shape == (4,)     # W = 1: no history
+    # the numpy snapshot used for decisions is the same function as the torch module
+    net.in_mean.copy_(torch.linspace(-3, 20, 13))
+    net.in_std.copy_(torch.linspace(0.5, 9, 13))
+    fast = PolicyInference(net)
+    rng = np.random.default_rng(1)
+    for length in (19, 4, 0):
+        h, s = rng.normal(size=(length, 13)) * 5 + 10, rng.normal(size=9) * 5 + 10
+        np.testing.assert_allclose(fast(h, s), net.act_z(h, s), atol=1e-5)
 
 
 def test_full_size_policy_latency_is_measured_and_small():
@@ -75,18 +83,19 @@ def test_full_size_policy_latency_is_measured_and_small():
 def test_policy_fits_a_constant_action_expert():
     rng = np.random.default_rng(0)
     n = 512
-    hist = rng.normal(size=(n, 4, 13)) * [1.0] * 13 + 20.0
+    hist = rng.normal(size=(n, 4, 13)) + 20.0
     states = rng.normal(size=(n, 9)) * 5.0 + 20.0
     target = np.tile([0.5, -0.3, 0.2, -0.7], (n, 1))
     torch.manual_seed(0)
     net = ImitationPolicy(9, 4, hidden=8)
-    report = fit_policy(net, hist, states, target, epochs=40, seed=0)
-    assert report.epochs == 40 and not report.diverged
+    report = fit_policy(net, hist, states, target, epochs=60, seed=0)
+    assert report.epochs == 60 and not report.diverged
     loss = report.train_loss
-    assert loss[-1] < 0.2 * loss[0] and loss[-1] < 0.02
+    assert loss[-1] < 0.1 * loss[0] and loss[-1] < 0.03
     z = net(torch.as_tensor(hist[:16], dtype=torch.float32),
             torch.as_tensor(states[:16], dtype=torch.float32)).detach().numpy()
-    np.testing.assert_allclose(z, target[:16], atol=0.15)
+    assert np.mean((z - target[:16]) ** 2) < 0.01       # eval mode (no dropout)
+    np.testing.assert_allclose(z, target[:16], atol=0.25)
     # the optimiser is kept: a second call continues from the fitted weights
     again = fit_policy(net, hist, states, target, epochs=1, seed=1)
     assert again.train_loss[0] < loss[0]

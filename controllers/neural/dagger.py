@@ -27,7 +27,8 @@ Actions live in the safety-aware delta space (FACTS.md §1): the policy outputs
 are the MPC's *effective* ``z``: ``clip((a_mpc - prev) / Δ, -1, 1)`` (the same action, with no
 ambiguity where the clip to the bounds is active).
 
-Latency: ``policy_ms`` (policy forward, input preparation included) and ``mpc_ms`` (one MPC
+Latency: ``policy_ms`` (policy forward through :class:`PolicyInference`, a numpy snapshot
+of the network, input preparation included) and ``mpc_ms`` (one MPC
 plan) are recorded per step in the log, and their medians are the attributes
 :attr:`DAggerController.policy_ms` and :attr:`DAggerController.mpc_ms`.
 
@@ -54,7 +55,8 @@ from torch import nn
 
 from .mbrl import MBRLController, _positive_int
 
-__all__ = ["ImitationPolicy", "DAggerController", "PolicyReport", "fit_policy"]
+__all__ = ["ImitationPolicy", "PolicyInference", "DAggerController", "PolicyReport",
+           "fit_policy"]
 
 
 class ImitationPolicy(nn.Module):
@@ -105,6 +107,48 @@ class ImitationPolicy(nn.Module):
             h = torch.as_tensor(np.asarray(history, dtype=np.float32))[None]
             s = torch.as_tensor(np.asarray(state, dtype=np.float32))[None]
             return self(h, s)[0].numpy().astype(float)
+
+
+class PolicyInference:
+    """A numpy (float64) snapshot of an :class:`ImitationPolicy` for single decisions.
+
+    The same function as the torch module in ``eval`` mode (to float32 rounding), without
+    torch's per-operation dispatch and thread pool: about 0.25–0.5 ms per decision for
+    hidden 32 over 19 history steps on a 2-core CPU, against 0.25–1 ms for the torch
+    module (slower right after a large MPC batch has filled the caches). Take a new snapshot
+    after every training.
+    """
+
+    def __init__(self, policy: ImitationPolicy):
+        nh, ns = policy.hidden, policy.n_state
+        sd = {k: v.detach().cpu().double().numpy() for k, v in policy.state_dict().items()}
+        # gates reordered (i, f, o, g): one sigmoid over 3·nh, one tanh over nh
+        order = np.r_[0:2 * nh, 3 * nh:4 * nh, 2 * nh:3 * nh]
+        self.nh, self.ns = nh, ns
+        self.mean, self.std = sd["in_mean"], sd["in_std"]
+        self.w_ih = sd["lstm.weight_ih_l0"][order].T.copy()
+        self.w_hh = sd["lstm.weight_hh_l0"][order].T.copy()
+        self.bias = (sd["lstm.bias_ih_l0"] + sd["lstm.bias_hh_l0"])[order]
+        self.w_fc_h = sd["fc.weight"][:, :nh].T.copy()
+        self.w_fc_s = sd["fc.weight"][:, nh:].T.copy()
+        self.b_fc = sd["fc.bias"]
+        self.w_out, self.b_out = sd["out.weight"].T.copy(), sd["out.bias"]
+
+    def __call__(self, history, state) -> np.ndarray:
+        nh = self.nh
+        history = np.asarray(history, dtype=float)
+        s = (np.asarray(state, dtype=float) - self.mean[:self.ns]) / self.std[:self.ns]
+        h = np.zeros(nh)
+        if len(history):
+            xp = ((history - self.mean) / self.std) @ self.w_ih + self.bias
+            c = np.zeros(nh)
+            for x in xp:
+                g = x + h @ self.w_hh
+                sg = 1.0 / (1.0 + np.exp(-g[:3 * nh]))
+                c = sg[nh:2 * nh] * c + sg[:nh] * np.tanh(g[3 * nh:])
+                h = sg[2 * nh:] * np.tanh(c)
+        y = np.clip(h @ self.w_fc_h + s @ self.w_fc_s + self.b_fc, 0.0, 6.0)
+        return np.tanh(y @ self.w_out + self.b_out)
 
 
 class PolicyReport:
@@ -210,10 +254,6 @@ class DAggerController(MBRLController):
         Epochs per policy (re)training (30).
     policy_hidden : int
         Policy LSTM / hidden-layer size (32).
-    policy_threads : int or None
-        Torch threads for the policy's forward pass (1: a batch-1 LSTM is fastest, and has
-        no multi-thread latency spikes, on one thread; the previous setting is restored
-        after it, so the planner keeps ``threads``). ``None`` leaves torch's setting alone.
 
     Attributes
     ----------
@@ -232,7 +272,7 @@ class DAggerController(MBRLController):
 
     name = "mbrl-dagger"
     OPTIONS = dict(MBRLController.OPTIONS, label_capacity=10_000, label_every=1,
-                   policy_epochs=30, policy_hidden=32, policy_threads=1)
+                   policy_epochs=30, policy_hidden=32)
 
     def __init__(self, **options):
         super().__init__(**options)
@@ -241,8 +281,6 @@ class DAggerController(MBRLController):
         self.label_every = _positive_int(self.label_every, "label_every", owner)
         self.policy_epochs = _positive_int(self.policy_epochs, "policy_epochs", owner)
         self.policy_hidden = _positive_int(self.policy_hidden, "policy_hidden", owner)
-        if self.policy_threads is not None:
-            self.policy_threads = _positive_int(self.policy_threads, "policy_threads", owner)
         if self.default == "mbrl-dagger":
             raise ValueError(f"controller {owner!r}: default cannot be a learning controller")
         self.policy_trained = False
@@ -257,6 +295,7 @@ class DAggerController(MBRLController):
             torch.manual_seed(self._seed + 104729)
             self.policy = ImitationPolicy(n_state, self._n_act, hidden=self.policy_hidden)
         self.policy.eval()
+        self._inference = PolicyInference(self.policy)
         self.policy_trained = False
         self.policy_trainings = self.policy_failures = 0
         self.policy_reports = []
@@ -266,7 +305,7 @@ class DAggerController(MBRLController):
                                  - np.asarray(spec.low, dtype=float))
         self._next_policy_train = None     # set at the dynamics model's first training
         self._policy_steps = 0
-        self._pending = None               # (history, state, prev) to label in observe
+        self._pending = None               # what the MPC labels in observe (policy steps)
 
     # ------------------------------------------------------------------ helpers
     def _z_of(self, action, prev) -> np.ndarray:
@@ -287,16 +326,9 @@ class DAggerController(MBRLController):
         return action, plan, (time.perf_counter() - t0) * 1e3
 
     def policy_z(self, history, state) -> np.ndarray:
-        """The policy's ``z`` for a history (L, n_state + n_act) and a state, on
-        ``policy_threads`` threads."""
-        if self.policy_threads is None:
-            return self.policy.act_z(history, state)
-        old = torch.get_num_threads()
-        torch.set_num_threads(self.policy_threads)
-        try:
-            return self.policy.act_z(history, state)
-        finally:
-            torch.set_num_threads(old)
+        """The policy's ``z`` for a history (L, n_state + n_act) and a state (numpy
+        snapshot of the current weights, see :class:`PolicyInference`)."""
+        return self._inference(history, state)
 
     @property
     def policy_ms(self) -> float:
@@ -390,6 +422,7 @@ class DAggerController(MBRLController):
                                 seed=run_seed)
         self.policy_trainings += 1
         self.policy_reports.append(report)
+        self._inference = PolicyInference(self.policy)
         if report.diverged:
             self.policy_failures += 1
         if report.epochs > 0:

@@ -341,53 +341,28 @@ class DAggerController(MBRLController):
         return float(np.median(vals)) if vals else float("nan")
 
     # ------------------------------------------------------------------- acting
-    def act(self, obs, info):
-        t0 = time.perf_counter()
-        spec = self.spec
-        obs = np.asarray(obs, dtype=float).reshape(-1)
-        prev = np.asarray(info.get("previous_action", self._last_action),
-                          dtype=float).reshape(-1)
-        if prev.shape != (self._n_act,) or not np.all(np.isfinite(prev)):
-            prev = self._last_action.copy()
-        self._act_prev = prev
+    def _new_entry(self) -> dict:
         self._pending = None
-        nan = float("nan")
-        entry = {"step": self._steps, "phase": "initial", "plan_cost": nan, "violation": nan,
-                 "policy_ms": nan, "mpc_ms": nan}
-        if not self._valid(obs):
-            self.sensor_faults += 1
-            entry["phase"] = "fault"
-            action = prev.copy()
-        else:
-            fallback = np.asarray(self._default.act(obs, info), dtype=float)
-            history = self._clean_history()
-            if not self.trained:
-                action = fallback
-            else:
-                lo = np.maximum(spec.low, prev - spec.max_change)
-                hi = np.minimum(spec.high, prev + spec.max_change)
-                if history is None:
-                    entry["phase"] = "recovering"
-                    action = np.clip(fallback, lo, hi)
-                else:
-                    hs, ha = history
-                    state = np.concatenate([obs, prev])
-                    if self.policy_trained:
-                        tp = time.perf_counter()
-                        z = self.policy_z(np.concatenate([hs, ha], axis=1), state)
-                        action = np.clip(prev + self._delta * z, lo, hi)
-                        entry.update(phase="policy", z=z,
-                                     policy_ms=(time.perf_counter() - tp) * 1e3)
-                        if self._policy_steps % self.label_every == 0:
-                            self._pending = (hs, ha, state, prev, lo, hi)
-                        self._policy_steps += 1
-                    else:
-                        action, plan, ms = self._plan(hs, ha, state, prev, lo, hi)
-                        self._add_label(hs, ha, state, action, prev)
-                        entry.update(phase="mpc", plan_cost=-float(plan.value),
-                                     violation=float(plan.violation), mpc_ms=ms)
-        entry["decision_ms"] = (time.perf_counter() - t0) * 1e3
-        self.log.append(entry)
+        entry = super()._new_entry()
+        entry.update(policy_ms=float("nan"), mpc_ms=float("nan"))
+        return entry
+
+    def _decide(self, hs, ha, state, prev, lo, hi, entry) -> np.ndarray:
+        """The policy acts once trained (the MPC labels its state in ``observe``); the MPC
+        acts, and labels, before that."""
+        if self.policy_trained:
+            tp = time.perf_counter()
+            z = self.policy_z(np.concatenate([hs, ha], axis=1), state)
+            action = np.clip(prev + self._delta * z, lo, hi)
+            entry.update(phase="policy", z=z, policy_ms=(time.perf_counter() - tp) * 1e3)
+            if self._policy_steps % self.label_every == 0:
+                self._pending = (hs, ha, state, prev, lo, hi)
+            self._policy_steps += 1
+            return action
+        action, plan, ms = self._plan(hs, ha, state, prev, lo, hi)
+        self._add_label(hs, ha, state, action, prev)
+        entry.update(phase="mpc", plan_cost=-float(plan.value),
+                     violation=float(plan.violation), mpc_ms=ms)
         return action
 
     # ---------------------------------------------------------------- learning

@@ -231,8 +231,7 @@ class MBRLController(BaseController):
         if prev.shape != (self._n_act,) or not np.all(np.isfinite(prev)):
             prev = self._last_action.copy()
         self._act_prev = prev
-        entry = {"step": self._steps, "phase": "initial", "plan_cost": float("nan"),
-                 "violation": float("nan")}
+        entry = self._new_entry()
         if not self._valid(obs):
             self.sensor_faults += 1
             entry["phase"] = "fault"
@@ -254,13 +253,22 @@ class MBRLController(BaseController):
                 else:
                     hs, ha = history
                     state = np.concatenate([obs, prev])
-                    plan = self.planner.plan(hs, ha, state, prev)
-                    # float64 re-clip: the float32 plan must not trip the safety layer
-                    action = np.clip(np.asarray(plan.action, dtype=float), lo, hi)
-                    entry.update(phase="mpc", plan_cost=-float(plan.value),
-                                 violation=float(plan.violation))
+                    action = self._decide(hs, ha, state, prev, lo, hi, entry)
         entry["decision_ms"] = (time.perf_counter() - t0) * 1e3
         self.log.append(entry)
+        return action
+
+    def _new_entry(self) -> dict:
+        """This step's log entry, before anything is decided."""
+        return {"step": self._steps, "phase": "initial", "plan_cost": float("nan"),
+                "violation": float("nan")}
+
+    def _decide(self, hs, ha, state, prev, lo, hi, entry) -> np.ndarray:
+        """The trained controller's action from a clean history (subclasses change this)."""
+        plan = self.planner.plan(hs, ha, state, prev)
+        # float64 re-clip: the float32 plan must not trip the safety layer
+        action = np.clip(np.asarray(plan.action, dtype=float), lo, hi)
+        entry.update(phase="mpc", plan_cost=-float(plan.value), violation=float(plan.violation))
         return action
 
     def _valid(self, obs) -> bool:

@@ -59,7 +59,7 @@ from .linearize import (continuous_jacobians, jacobian_function, linearize, obse
 
 __all__ = ["LoadModel", "default_loads", "augment_with_loads", "observation_timing",
            "typical_scale", "OBSERVATION_TIMING", "UNIT_SCALE", "ReducedOrderObserver",
-           "AugmentedKalmanFilter", "ESTIMATORS", "make_estimator"]
+           "AugmentedKalmanFilter", "ESTIMATORS", "make_estimator", "build_estimator"]
 
 #: How each plant's sensors report: ``"average"`` over the step (the data center's
 #: observations are interval averages) or ``"end"``, the value at the end of the step.
@@ -567,3 +567,25 @@ def make_estimator(name: str, **options):
         raise ValueError(f"unknown estimator {name!r}; available: {sorted(ESTIMATORS)}") \
             from None
     return cls(**options)
+
+
+def build_estimator(kind, options, spec, model, *, loads, timing, owner: str):
+    """The estimator a controller option names, reset for the plant; ``None`` for ``kind=None``.
+
+    ``kind=None`` means full state feedback: allowed only when the plant measures every state,
+    and then ``options`` must be empty. ``owner`` names the controller in error messages.
+    """
+    options = dict(options or {})
+    if kind is None:
+        missing = [model.state_names[i] for i in range(model.nx)
+                   if i not in model.measured_states]
+        if missing:
+            raise ValueError(f"controller {owner!r}: estimator=None needs every state "
+                             f"measured; plant {spec.name!r} does not measure {missing}")
+        if options:
+            raise ValueError(f"controller {owner!r}: estimator_options given without "
+                             "an estimator")
+        return None
+    est = make_estimator(kind, **options)
+    est.reset(spec, model, loads=loads, timing=timing)
+    return est

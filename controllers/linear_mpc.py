@@ -99,7 +99,7 @@ import osqp
 from .arx import ARXModel, arx_from_trajectory, default_arx_outputs, fit_arx
 from .base import BaseController, weight_matrix
 from .pid import PIDController
-from .estimators import (augment_with_loads, default_loads, make_estimator,
+from .estimators import (augment_with_loads, build_estimator, default_loads,
                          observation_timing, typical_scale)
 from .linearize import controllability, linearize, resolve_operating_point, sensor_outputs
 
@@ -347,22 +347,11 @@ class _LinearizationSource:
                              f"{list(self.model.state_names)})")
 
     def _build_estimator(self):
-        ctrl, model = self.ctrl, self.model
-        options = dict(ctrl.estimator_options or {})
-        if ctrl.estimator is None:
-            missing = [model.state_names[i] for i in range(model.nx)
-                       if i not in model.measured_states]
-            if missing:
-                raise ValueError(f"controller {ctrl.name!r}: estimator=None needs every state "
-                                 f"measured; plant {self.spec.name!r} does not measure "
-                                 f"{missing}")
-            if options:
-                raise ValueError(f"controller {ctrl.name!r}: estimator_options given without "
-                                 "an estimator")
-            self._sensors = sensor_outputs(model)
-            return None
-        est = make_estimator(ctrl.estimator, **options)
-        est.reset(self.spec, model, loads=self.loads, timing=self.timing)
+        ctrl = self.ctrl
+        est = build_estimator(ctrl.estimator, ctrl.estimator_options, self.spec, self.model,
+                              loads=self.loads, timing=self.timing, owner=ctrl.name)
+        if est is None:
+            self._sensors = sensor_outputs(self.model)
         return est
 
     def update(self, obs, u_prev, d_prev, d_now):

@@ -46,7 +46,7 @@ import numpy as np
 import control
 
 from .base import BaseController, weight_matrix
-from .estimators import (augment_with_loads, default_loads, make_estimator,
+from .estimators import (augment_with_loads, build_estimator, default_loads,
                          observation_timing, typical_scale)
 from .linearize import controllability, linearize, resolve_operating_point, sensor_outputs
 
@@ -289,20 +289,10 @@ class LQRController(BaseController):
         return self._vector_option(values, len(track), "target")
 
     def _build_estimator(self, spec, model):
-        options = dict(self.estimator_options or {})
-        if self.estimator is None:
-            missing = [model.state_names[i] for i in range(model.nx)
-                       if i not in model.measured_states]
-            if missing:
-                raise ValueError(f"controller {self.name!r}: estimator=None needs every state "
-                                 f"measured; plant {spec.name!r} does not measure {missing}")
-            if options:
-                raise ValueError(f"controller {self.name!r}: estimator_options given without "
-                                 "an estimator")
+        est = build_estimator(self.estimator, self.estimator_options, spec, model,
+                              loads=self.loads, timing=self.timing, owner=self.name)
+        if est is None:
             self._sensors = sensor_outputs(model)
-            return None
-        est = make_estimator(self.estimator, **options)
-        est.reset(spec, model, loads=self.loads, timing=self.timing)
         return est
 
     # -------------------------------------------------------------------------- law

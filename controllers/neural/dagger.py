@@ -53,6 +53,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from .dynamics import guarded_epoch
 from .mbrl import MBRLController, _positive_int
 
 __all__ = ["ImitationPolicy", "PolicyInference", "DAggerController", "PolicyReport",
@@ -211,20 +212,11 @@ def fit_policy(policy: ImitationPolicy, histories, states, z, epochs: int, batch
     loss_fn = nn.MSELoss()
     good = (copy.deepcopy(policy.state_dict()), copy.deepcopy(policy.optimizer.state_dict()))
     for epoch in range(int(epochs)):
-        policy.train()
         perm = torch.randperm(n, generator=gen)
-        total, finite = 0.0, True
-        for start in range(0, n, batch):
-            idx = perm[start:start + batch]
-            loss = loss_fn(policy(hist[idx], st[idx]), y[idx])
-            if not torch.isfinite(loss):
-                finite = False
-                break
-            policy.optimizer.zero_grad()
-            loss.backward()
-            policy.optimizer.step()
-            total += float(loss.detach()) * len(idx)
-        if not (finite and all(bool(torch.isfinite(p).all()) for p in policy.parameters())):
+        batches = [perm[start:start + batch] for start in range(0, n, batch)]
+        mean_loss = guarded_epoch(policy, batches,
+                                  lambda idx: loss_fn(policy(hist[idx], st[idx]), y[idx]))
+        if mean_loss is None:
             policy.load_state_dict(good[0])
             policy.optimizer.load_state_dict(good[1])
             if epoch == 0:
@@ -232,7 +224,7 @@ def fit_policy(policy: ImitationPolicy, histories, states, z, epochs: int, batch
                 policy.in_std.copy_(old_stats[1])
             report.diverged = True
             break
-        report.train_loss.append(total / n)
+        report.train_loss.append(mean_loss)
         report.epochs += 1
         good = (copy.deepcopy(policy.state_dict()), copy.deepcopy(policy.optimizer.state_dict()))
     policy.eval()

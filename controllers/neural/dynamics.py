@@ -29,7 +29,7 @@ from torch import nn
 ROLLOUT_METHODS = ("incremental", "full", "stateful")
 
 __all__ = ["ROLLOUT_METHODS", "Normalizer", "WindowDataset", "DynamicsModel", "TrainReport", "train",
-           "make_states", "resolve_device"]
+           "make_states", "resolve_device", "guarded_epoch"]
 
 
 def resolve_device(device: str | torch.device | None = "auto") -> torch.device:
@@ -483,6 +483,42 @@ class TrainReport:
     message: str = ""
 
 
+def guarded_epoch(module, batches, loss_of):
+    """One epoch of ``module.optimizer`` steps; the mean loss, or None if anything went non-finite.
+
+    Parameters
+    ----------
+    module : torch.nn.Module
+        Has an ``optimizer`` attribute.
+    batches : sequence of index tensors
+        The epoch's mini-batches.
+    loss_of : callable
+        ``loss_of(indices) -> scalar loss tensor``.
+
+    Returns
+    -------
+    float or None
+        Sample-weighted mean loss; None when a loss or a parameter became NaN or infinite
+        (the caller restores its last good weights).
+    """
+    module.train()
+    total, count = 0.0, 0
+    for idx in batches:
+        loss = loss_of(idx)
+        if not torch.isfinite(loss):
+            return None
+        module.optimizer.zero_grad()
+        loss.backward()
+        module.optimizer.step()
+        total += float(loss.detach()) * len(idx)
+        count += len(idx)
+    if not all(bool(torch.isfinite(p).all()) for p in module.parameters()):
+        return None
+    if not np.isfinite(total) or count == 0:
+        return None
+    return total / count
+
+
 def train(model: DynamicsModel, data: WindowDataset, epochs: int, batch: int = 128,
           lr: float = 1e-3, split: float = 0.8, seed: int | None = 0) -> TrainReport:
     """Fit ``model`` to ``data`` with MSE and Adam, keeping model and optimiser across calls.
@@ -539,28 +575,17 @@ def train(model: DynamicsModel, data: WindowDataset, epochs: int, batch: int = 1
     loss_fn = nn.MSELoss()
     good = (copy.deepcopy(model.state_dict()), copy.deepcopy(model.optimizer.state_dict()))
     for epoch in range(int(epochs)):
-        model.train()
         perm = tr[torch.randperm(len(tr), generator=gen)]
-        total, finite = 0.0, True
-        for start in range(0, len(perm), batch):
-            idx = perm[start:start + batch].to(dev)
-            loss = loss_fn(model(x[idx]), y[idx])
-            if not torch.isfinite(loss):
-                finite = False
-                break
-            model.optimizer.zero_grad()
-            loss.backward()
-            model.optimizer.step()
-            total += float(loss.detach()) * len(idx)
-        params_ok = all(bool(torch.isfinite(p).all()) for p in model.parameters())
-        if not (finite and params_ok and np.isfinite(total)):
+        batches = [perm[start:start + batch].to(dev) for start in range(0, len(perm), batch)]
+        mean_loss = guarded_epoch(model, batches, lambda idx: loss_fn(model(x[idx]), y[idx]))
+        if mean_loss is None:
             model.load_state_dict(good[0])
             model.optimizer.load_state_dict(good[1])
             report.diverged = True
             report.message = (f"non-finite loss in epoch {epoch + 1}: kept the weights of "
                               f"epoch {epoch}")
             break
-        report.train_loss.append(total / len(tr))
+        report.train_loss.append(mean_loss)
         if len(va):
             model.eval()
             with torch.no_grad():

@@ -8,6 +8,20 @@ discounted return ``-Σ_i γ^i r(ŝ_{t+i+1})`` with the paper's reward. The best
 keeps every comfort-band temperature inside its band over the horizon wins (else the least
 violating one) and its first action is returned. Exact ties are broken by the candidate's
 values, so the choice does not depend on the candidates' order.
+
+Two options go beyond the paper (both off by default, which is the paper's method):
+
+- ``sampler="cem"``: the cross-entropy method. The same budget of ``K`` model evaluations is
+  split over ``cem_iterations`` rounds (about ``K / iterations`` each, so a decision costs
+  about as much as uniform shooting). Each round samples a per-dimension Gaussian in the delta
+  space, clipped to [-1, 1], keeps its ``elite_fraction`` best candidates by the same
+  feasibility-first rule and refits the Gaussian to them. The first round's mean is the
+  previous decision's plan shifted by one step (when its first action was the one applied),
+  else 0; its standard deviation ``cem_init_std`` (1) covers the whole of [-1, 1]. The answer
+  is the best candidate of all rounds.
+- a model whose ``rollout`` returns one prediction per member, shape (N, K, H, n_state)
+  (:class:`~controllers.neural.ensemble.DynamicsEnsemble`): each candidate is scored under
+  every member and the scores are combined by ``pessimism`` (see :class:`ShootingMPC`).
 """
 from __future__ import annotations
 
@@ -18,7 +32,12 @@ import torch
 
 from plants.spec import PlantSpec
 
-__all__ = ["ShootingMPC", "RewardTerms", "PlanResult"]
+__all__ = ["ShootingMPC", "RewardTerms", "PlanResult", "SAMPLERS", "PESSIMISM"]
+
+#: ``ShootingMPC(sampler=)``: the paper's i.i.d. uniform shooting, or the cross-entropy method.
+SAMPLERS = ("uniform", "cem")
+#: ``ShootingMPC(pessimism=)``: how an ensemble's per-member scores are combined.
+PESSIMISM = ("worst", "mean-std", "mean")
 
 
 @dataclass(frozen=True)
@@ -85,7 +104,11 @@ class PlanResult:
     feasible : bool
         Whether any candidate kept every band.
     index : int
-        Position of the chosen candidate in the batch.
+        Position of the chosen candidate in the batch (CEM: in all rounds' candidates, in
+        sampling order).
+    members : numpy.ndarray, shape (N, H, n_state), optional
+        With an ensemble, every member's prediction of the chosen sequence (``predicted`` is
+        then their mean); None with a single model.
     """
 
     action: np.ndarray
@@ -95,6 +118,7 @@ class PlanResult:
     violation: float
     feasible: bool
     index: int
+    members: np.ndarray | None = None
 
 
 class ShootingMPC:
@@ -124,11 +148,43 @@ class ShootingMPC:
         ``torch.set_num_threads`` at construction (default 2); ``None`` leaves it.
     seed : int, optional
         Seed of the candidate sampling.
+    sampler : {"uniform", "cem"}
+        ``"uniform"``: the paper's ``K`` i.i.d. uniform sequences. ``"cem"``: the cross-entropy
+        method with the same total of ``K`` sequences per decision, split over
+        ``cem_iterations`` rounds (the first round takes the remainder of ``K / iterations``).
+    cem_iterations : int
+        CEM rounds per decision (3); ``K // cem_iterations`` must be at least 2.
+    elite_fraction : float
+        Share of each round's candidates, in (0, 1], whose mean and standard deviation give
+        the next round's Gaussian (0.1; at least one elite).
+    cem_init_std : float
+        First round's standard deviation in the delta space (1.0: with the clip to [-1, 1]
+        every value, the bounds included, is likely).
+    cem_min_std : float
+        Floor of the refitted standard deviation (0.05), so a round never collapses to one
+        sequence.
+    warm_start : bool
+        CEM's first mean is the previous plan shifted by one step (last step 0) when the
+        ``previous_action`` given to :meth:`plan` is that plan's first action (1e-4
+        tolerance); otherwise, and after :meth:`reset`, it is 0 (hold the action).
+    pessimism : {"worst", "mean-std", "mean"}
+        Only for an ensemble model (predictions (N, K, H, n_state)); ignored with a single
+        model. ``"worst"`` (default): a candidate's return is its lowest over the members and
+        its violation its highest. ``"mean-std"``: return ``mean - κ·std`` and violation
+        ``mean + κ·std`` over the members (population std). ``"mean"``: the members' mean
+        trajectory is scored like a single model's (not pessimistic; the reference). Since
+        violations are non-negative, under ``"worst"`` and ``"mean-std"`` a candidate is
+        feasible only if every member keeps it in the band.
+    kappa : float
+        κ ≥ 0 of ``"mean-std"`` (1.0).
     """
 
     def __init__(self, model, spec: PlantSpec, horizon: int = 5, candidates: int = 8192,
                  gamma: float = 0.95, method: str = "incremental", obs_columns=None,
-                 action_columns="auto", threads: int | None = 2, seed: int | None = None):
+                 action_columns="auto", threads: int | None = 2, seed: int | None = None,
+                 sampler: str = "uniform", cem_iterations: int = 3, elite_fraction: float = 0.1,
+                 cem_init_std: float = 1.0, cem_min_std: float = 0.05, warm_start: bool = True,
+                 pessimism: str = "worst", kappa: float = 1.0):
         if int(horizon) != horizon or horizon < 1:
             raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
         if int(candidates) != candidates or candidates < 1:
@@ -158,6 +214,47 @@ class ShootingMPC:
         self._high = torch.as_tensor(spec.high, **f32)
         self._delta = torch.as_tensor(np.minimum(spec.max_change, spec.high - spec.low), **f32)
         self._discount = self.gamma ** torch.arange(self.horizon, **f32)
+        self._init_options(sampler, cem_iterations, elite_fraction, cem_init_std, cem_min_std,
+                           warm_start, pessimism, kappa)
+
+    def _init_options(self, sampler, cem_iterations, elite_fraction, cem_init_std,
+                      cem_min_std, warm_start, pessimism, kappa):
+        """Check and store the sampler and ensemble options (see the class docstring)."""
+        if sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
+        if pessimism not in PESSIMISM:
+            raise ValueError(f"pessimism must be one of {PESSIMISM}, got {pessimism!r}")
+        if isinstance(cem_iterations, bool) or int(cem_iterations) != cem_iterations \
+                or cem_iterations < 1:
+            raise ValueError(f"cem_iterations must be a positive integer, "
+                             f"got {cem_iterations!r}")
+        if not 0.0 < elite_fraction <= 1.0:
+            raise ValueError(f"elite_fraction must be in (0, 1], got {elite_fraction!r}")
+        if not (np.isfinite(cem_init_std) and cem_init_std > 0.0):
+            raise ValueError(f"cem_init_std must be positive, got {cem_init_std!r}")
+        if not (np.isfinite(cem_min_std) and cem_min_std >= 0.0):
+            raise ValueError(f"cem_min_std must be non-negative, got {cem_min_std!r}")
+        if not (np.isfinite(kappa) and kappa >= 0.0):
+            raise ValueError(f"kappa must be a non-negative number, got {kappa!r}")
+        self.sampler, self.pessimism, self.kappa = sampler, pessimism, float(kappa)
+        self.cem_iterations, self.elite_fraction = int(cem_iterations), float(elite_fraction)
+        self.cem_init_std, self.cem_min_std = float(cem_init_std), float(cem_min_std)
+        self.warm_start = bool(warm_start)
+        per_round = self.candidates // self.cem_iterations
+        if sampler == "cem" and per_round < 2:
+            raise ValueError(f"sampler 'cem' needs at least 2 candidates per round: "
+                             f"candidates={self.candidates} over cem_iterations="
+                             f"{self.cem_iterations} gives {per_round}")
+        # K split over the rounds, the remainder to the first: exactly K evaluations in all
+        sizes = [per_round] * self.cem_iterations
+        sizes[0] += self.candidates - per_round * self.cem_iterations
+        self._cem_sizes = sizes
+        self._cem_elites = [max(1, int(round(self.elite_fraction * n))) for n in sizes]
+        self._last = None            # (z, first action) of the previous decision: warm start
+
+    def reset(self) -> None:
+        """Forget the previous plan, so CEM's next first round starts from 0 (new episode)."""
+        self._last = None
 
     def sample(self) -> torch.Tensor:
         """K fresh sequences ``z`` (K, H, n_act), i.i.d. uniform in [-1, 1]."""
@@ -191,43 +288,140 @@ class ShootingMPC:
             The action applied last (the sequences start from it).
         z : array_like, shape (K', H, n_act), optional
             Candidate sequences in the delta space instead of fresh samples (values outside
-            [-1, 1] are clipped).
+            [-1, 1] are clipped). Scored in one pass whatever the sampler (no CEM rounds).
 
         Returns
         -------
         PlanResult
         """
+        window = (history_states, history_actions, state, previous_action)
         with torch.inference_mode():
+            if z is None and self.sampler == "cem":
+                return self._plan_cem(*window)
             z = self.sample() if z is None else torch.as_tensor(
                 z, dtype=torch.float32, device=self.device).clamp(-1.0, 1.0)
             if z.ndim != 3 or z.shape[1:] != (self.horizon, self.spec.n_act):
                 raise ValueError(f"z must have shape (K, {self.horizon}, {self.spec.n_act}), "
                                  f"got {tuple(z.shape)}")
-            actions = self.absolute_actions(z, previous_action)
-            pred = self.model.rollout(history_states, history_actions, state, actions,
-                                      method=self.method, action_columns=self.action_columns)
-            reward, violation = self.reward.evaluate(pred[..., self.obs_columns])
-            value = (reward * self._discount).sum(-1)
-            total_violation = violation.sum(-1)
-            bad = ~torch.isfinite(value)
-            value = torch.where(bad, torch.full_like(value, -torch.inf), value)
-            total_violation = torch.where(bad, torch.full_like(value, torch.inf),
-                                          total_violation)
-            feasible = total_violation <= 0.0
-            if bool(feasible.any()):
-                score = torch.where(feasible, value, torch.full_like(value, -torch.inf))
-                best = score == score.max()
-            else:
-                least = total_violation == total_violation.min()
-                score = torch.where(least, value, torch.full_like(value, -torch.inf))
-                best = score == score.max()
-            ties = torch.nonzero(best).flatten().cpu().numpy()
-            if len(ties) > 1:        # order-independent: the smallest sequence (lexicographic)
-                flat = z[ties].reshape(len(ties), -1).cpu().numpy()
-                ties = ties[np.lexsort(flat.T[::-1])]
-            k = int(ties[0])
-            seq = actions[k].cpu().numpy().astype(float)
-            return PlanResult(action=seq[0].copy(), sequence=seq,
-                              predicted=pred[k].cpu().numpy().astype(float),
-                              value=float(value[k]), violation=float(total_violation[k]),
-                              feasible=bool(feasible.any()), index=k)
+            actions, pred, value, total_violation = self._evaluate(z, *window)
+            k = self._choose(z, value, total_violation)
+            return self._result(z[k], actions[k], pred[..., k, :, :], value[k],
+                                total_violation[k], bool((total_violation <= 0.0).any()), k)
+
+    # ------------------------------------------------------------------ scoring
+    def _evaluate(self, z, history_states, history_actions, state, previous_action):
+        """Absolute actions, predictions, return and violation (K) of the candidates ``z``."""
+        actions = self.absolute_actions(z, previous_action)
+        pred = self.model.rollout(history_states, history_actions, state, actions,
+                                  method=self.method, action_columns=self.action_columns)
+        value, total_violation = self._score(pred)
+        return actions, pred, value, total_violation
+
+    def _score(self, pred):
+        """Discounted return and summed band violation per candidate (K each).
+
+        ``pred`` is (K, H, n_state), or (N, K, H, n_state) for an ensemble, whose member scores
+        are combined by ``self.pessimism``. A non-finite return counts as ``-inf`` with an
+        infinite violation, so such a candidate is never chosen over a finite one.
+        """
+        ensemble = pred.ndim == 4
+        if ensemble and self.pessimism == "mean":
+            pred = pred.mean(0)
+        reward, violation = self.reward.evaluate(pred[..., self.obs_columns])
+        value = (reward * self._discount).sum(-1)
+        total_violation = violation.sum(-1)
+        if value.ndim == 2:                                  # (members, candidates)
+            if self.pessimism == "worst":
+                value = value.min(0).values
+                total_violation = total_violation.max(0).values
+            else:                                            # mean-std
+                value = value.mean(0) - self.kappa * value.std(0, unbiased=False)
+                total_violation = total_violation.mean(0) \
+                    + self.kappa * total_violation.std(0, unbiased=False)
+        bad = ~torch.isfinite(value)
+        value = torch.where(bad, torch.full_like(value, -torch.inf), value)
+        total_violation = torch.where(bad, torch.full_like(value, torch.inf), total_violation)
+        return value, total_violation
+
+    @staticmethod
+    def _choose(z, value, total_violation) -> int:
+        """Index of the best candidate: feasible by best return, else least violation.
+
+        Exact ties go to the lexicographically smallest ``z``, so the choice does not depend
+        on the candidates' order.
+        """
+        feasible = total_violation <= 0.0
+        if bool(feasible.any()):
+            score = torch.where(feasible, value, torch.full_like(value, -torch.inf))
+            best = score == score.max()
+        else:
+            least = total_violation == total_violation.min()
+            score = torch.where(least, value, torch.full_like(value, -torch.inf))
+            best = score == score.max()
+        ties = torch.nonzero(best).flatten().cpu().numpy()
+        if len(ties) > 1:        # order-independent: the smallest sequence (lexicographic)
+            flat = z[ties].reshape(len(ties), -1).cpu().numpy()
+            ties = ties[np.lexsort(flat.T[::-1])]
+        return int(ties[0])
+
+    def _result(self, z_k, actions_k, pred_k, value_k, violation_k, feasible, index):
+        """The :class:`PlanResult` of one chosen candidate; remembered for CEM's warm start."""
+        self._last = (z_k.clone(), actions_k[0].clone())
+        seq = actions_k.cpu().numpy().astype(float)
+        pred_k = pred_k.cpu().numpy().astype(float)
+        members = pred_k if pred_k.ndim == 3 else None
+        return PlanResult(action=seq[0].copy(), sequence=seq,
+                          predicted=pred_k.mean(0) if members is not None else pred_k,
+                          value=float(value_k), violation=float(violation_k),
+                          feasible=feasible, index=index, members=members)
+
+    # ---------------------------------------------------------------------- CEM
+    def _warm_mean(self, previous_action) -> torch.Tensor:
+        """First CEM mean (H, n_act): the previous plan shifted by one step, or 0."""
+        mean = torch.zeros(self.horizon, self.spec.n_act, device=self.device)
+        if not self.warm_start or self._last is None:
+            return mean
+        z_last, applied = self._last
+        prev = torch.as_tensor(previous_action, dtype=torch.float32, device=self.device)
+        # only when the last plan's first action was applied: its tail still starts here
+        if prev.shape == applied.shape and bool(torch.all(torch.abs(prev - applied) <= 1e-4)):
+            mean[:-1] = z_last[1:]
+        return mean
+
+    @staticmethod
+    def _ranking(value, total_violation) -> torch.Tensor:
+        """Candidates best first by the feasibility-first rule (stable, so deterministic).
+
+        Violations are non-negative and zero exactly when feasible, so sorting by
+        (violation, -return) puts feasible candidates first by return, then the rest by
+        violation.
+        """
+        order = torch.argsort(-value, stable=True)
+        return order[torch.argsort(total_violation[order], stable=True)]
+
+    def _plan_cem(self, history_states, history_actions, state, previous_action):
+        """CEM decision: ``cem_iterations`` rounds sharing the budget of ``K`` candidates."""
+        window = (history_states, history_actions, state, previous_action)
+        shape = (self.horizon, self.spec.n_act)
+        mean = self._warm_mean(previous_action)
+        std = torch.full(shape, self.cem_init_std, device=self.device)
+        bests, offset, feasible = [], 0, False
+        for size, n_elite in zip(self._cem_sizes, self._cem_elites):
+            eps = torch.randn(size, *shape, generator=self.generator).to(self.device)
+            z = (mean + std * eps).clamp(-1.0, 1.0)
+            z[0] = mean              # the current mean itself (round 1: the warm start)
+            actions, pred, value, violation = self._evaluate(z, *window)
+            k = self._choose(z, value, violation)
+            bests.append((z[k], actions[k], pred[..., k, :, :], value[k], violation[k],
+                          offset + k))
+            feasible = feasible or bool((violation <= 0.0).any())
+            elites = z[self._ranking(value, violation)[:n_elite]]
+            mean = elites.mean(0)
+            std = elites.std(0, unbiased=False).clamp_min(self.cem_min_std)
+            offset += size
+        # the best of all rounds, by the same rule and tie-break as one round
+        j = self._choose(torch.stack([b[0] for b in bests]),
+                         torch.stack([b[3] for b in bests]),
+                         torch.stack([b[4] for b in bests]))
+        z_k, actions_k, pred_k, value_k, violation_k, index = bests[j]
+        return self._result(z_k, actions_k, pred_k, value_k, violation_k, feasible, index)

@@ -506,6 +506,10 @@ class DataCenterPlant(PlantEnv):
     params : DataCenterParams, optional
         Physical parameters; default :meth:`DataCenterParams.calibrated` (nominal values
         documented on :class:`DataCenterParams`, fitted to EnergyPlus where uncertain).
+    repeat_weather : bool
+        Let an episode run past the end of the weather file by repeating it from 1 January
+        (multi-year studies on typical-year data, e.g. 65 learning days plus a scored year).
+        Default False: a too-long episode raises.
     """
 
     plant_spec = PlantSpec(
@@ -532,7 +536,8 @@ class DataCenterPlant(PlantEnv):
     disturbance_units = ("degC", "degC", "-", "-")
     state_names = ("T_air_west", "T_mass_west", "T_air_east", "T_mass_east")
 
-    _OPTIONS = ("city", "weather", "days", "start_day", "load_noise", "params")
+    _OPTIONS = ("city", "weather", "days", "start_day", "load_noise", "params",
+                "repeat_weather")
 
     def __init__(self, **options):
         reject_unknown_options("datacenter", options, self._OPTIONS)
@@ -553,10 +558,13 @@ class DataCenterPlant(PlantEnv):
         n = self.n_steps + self.lookahead_steps
         # Weather does not depend on the seed: sample it once (raises if the scenario is
         # longer than the weather file).
+        repeat = options.get("repeat_weather", False)
+        if not isinstance(repeat, (bool, np.bool_)):
+            raise ValueError(f"repeat_weather must be True or False, got {repeat!r}")
         self._t_out = self.weather.sample("dry_bulb", self.start_day, self.n_steps, dt,
-                                          self.lookahead_steps)
+                                          self.lookahead_steps, repeat=bool(repeat))
         self._t_dew = self.weather.sample("dew_point", self.start_day, self.n_steps, dt,
-                                          self.lookahead_steps)
+                                          self.lookahead_steps, repeat=bool(repeat))
         hours = ((np.arange(n) + 0.5) * dt / 3600.0) % 24.0
         self._schedule = cpu_loading_schedule(hours)
         self._operators = {}    # cached exact-step operators, keyed by (zone, flow, branch, dt)

@@ -399,8 +399,9 @@ class DataCenterEplusPlant(DataCenterPlant):
 
     Parameters
     ----------
-    city, weather, start_day, load_noise :
-        As for :class:`~plants.datacenter.DataCenterPlant`.
+    city, weather, start_day, load_noise, repeat_weather :
+        As for :class:`~plants.datacenter.DataCenterPlant` (EnergyPlus itself repeats the
+        weather file in multi-year run periods, up to three years).
     days : int
         Episode length in whole days (EnergyPlus runs whole days); default 7.
     model : str or path, optional
@@ -419,7 +420,7 @@ class DataCenterEplusPlant(DataCenterPlant):
                          family="datacenter")
     has_model = False
     _OPTIONS = ("city", "weather", "days", "start_day", "load_noise", "model",
-                "step_timeout", "keep_output")
+                "step_timeout", "keep_output", "repeat_weather")
 
     def __init__(self, **options):
         from .base import reject_unknown_options
@@ -437,7 +438,8 @@ class DataCenterEplusPlant(DataCenterPlant):
         self.step_timeout = float(options.get("step_timeout", 60.0))
         self.keep_output = bool(options.get("keep_output", False))
         super().__init__(**{k: v for k, v in options.items()
-                            if k in ("city", "weather", "days", "start_day", "load_noise")})
+                            if k in ("city", "weather", "days", "start_day", "load_noise",
+                                     "repeat_weather")})
         if model_path is None:
             from .eplus_building import build_epjson
             source = build_epjson()

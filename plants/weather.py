@@ -229,7 +229,7 @@ class Weather:
                          f"{list(FIELDS)}")
 
     def sample(self, field: str, start_day: int, n_steps: int, interval_s: float,
-               lookahead_steps: int = 0) -> np.ndarray:
+               lookahead_steps: int = 0, repeat: bool = False) -> np.ndarray:
         """Weather at the midpoint of each control interval of an episode.
 
         Interval ``k`` gets the value at ``t_k = start_day * 86400 + (k + 0.5) *
@@ -254,6 +254,11 @@ class Weather:
         lookahead_steps : int, optional
             Extra intervals after the episode (for forecasts); these may wrap past the end
             of the file.
+        repeat : bool, optional
+            Let the episode itself run past the end of the file, continuing from its
+            beginning: typical-year data repeated, for multi-year studies (the paper scores
+            its second simulated year). Default False: such an episode is an error, so a
+            too-long scenario is never silently wrapped.
 
         Returns
         -------
@@ -264,7 +269,8 @@ class Weather:
         ------
         ValueError
             If ``field`` is unknown, an argument is out of range, or the episode
-            (``start_day * 86400 + n_steps * interval_s``) runs past the end of the data.
+            (``start_day * 86400 + n_steps * interval_s``) runs past the end of the data
+            and ``repeat`` is False.
         """
         values = self._hourly(field)
         start_day = _as_count("start_day", start_day)
@@ -277,10 +283,13 @@ class Weather:
         interval_s = float(interval_s)
         n = values.size
         end_s = start_day * 86400.0 + n_steps * interval_s
-        if end_s > n * 3600.0 + 1e-6:
+        if not isinstance(repeat, (bool, np.bool_)):
+            raise ValueError(f"repeat must be True or False, got {repeat!r}")
+        if end_s > n * 3600.0 + 1e-6 and not repeat:
             raise ValueError(
                 f"the scenario (start day {start_day}, {n_steps * interval_s / 86400:g} days) "
-                f"is longer than the weather data ({self.n_days} days) in {self.path}")
+                f"is longer than the weather data ({self.n_days} days) in {self.path}; "
+                f"repeat the typical year with repeat_weather=True")
         k = np.arange(n_steps + lookahead_steps, dtype=float)
         hours = (start_day * 86400.0 + (k + 0.5) * interval_s) / 3600.0 - 1.0
         i0 = np.floor(hours)

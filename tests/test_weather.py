@@ -382,3 +382,25 @@ def test_weather_can_be_built_directly():
     with pytest.raises(ValueError):
         Weather(name="x", path="", dry_bulb=np.full(n, np.nan), dew_point=np.zeros(n),
                 rel_humidity=np.zeros(n), pressure=np.full(n, 1e5))
+
+
+def test_sample_repeat_continues_from_the_start_of_the_file():
+    w = load(city="SF")
+    year = w.sample("dry_bulb", 0, 365 * 96, 900)
+    long = w.sample("dry_bulb", 300, 130 * 96, 900, repeat=True)
+    np.testing.assert_array_equal(long[:65 * 96], year[300 * 96:])
+    np.testing.assert_array_equal(long[65 * 96:], year[:65 * 96])
+    with pytest.raises(ValueError, match="repeat must be True or False"):
+        w.sample("dry_bulb", 0, 96, 900, repeat="yes")
+
+
+def test_datacenter_runs_past_the_year_only_when_asked():
+    import plants
+    with pytest.raises(ValueError, match="repeat_weather=True"):
+        plants.make("datacenter", city="SF", start_day=360, days=10)
+    env = plants.make("datacenter", city="SF", start_day=360, days=10, repeat_weather=True)
+    jan = plants.make("datacenter", city="SF", start_day=0, days=5)
+    np.testing.assert_array_equal(env.unwrapped._t_out[5 * 96:10 * 96],
+                                  jan.unwrapped._t_out[:5 * 96])
+    with pytest.raises(ValueError, match="repeat_weather must be True or False"):
+        plants.make("datacenter", city="SF", repeat_weather=1)

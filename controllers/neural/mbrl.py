@@ -41,9 +41,12 @@ Example
 """
 from __future__ import annotations
 
+import os
+import pickle
 import time
 from collections import deque
 from numbers import Integral, Real
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -53,6 +56,13 @@ from .dynamics import DynamicsModel, WindowDataset, make_states, resolve_device,
 from .shooting import ShootingMPC
 
 __all__ = ["MBRLController"]
+
+#: Version of the checkpoint file layout written by :meth:`MBRLController.save`.
+CHECKPOINT_FORMAT = 1
+
+
+def _qualified_name(cls) -> str:
+    return f"{cls.__module__}.{cls.__qualname__}"
 
 
 def _positive_int(value, what: str, owner: str, minimum: int = 1) -> int:
@@ -101,6 +111,12 @@ class MBRLController(BaseController):
         Plausible ``(low, high)`` of every observation (NaN: no limit on that side); an
         observation outside it is a sensor fault like a non-finite one. ``None``: only
         non-finite values are faults.
+    checkpoint : str or os.PathLike or None
+        File the controller writes itself to (:meth:`save`) every ``checkpoint_every_days``
+        days of steps, at the start of ``act`` — a step boundary, so :meth:`load` gives a
+        controller that continues exactly. ``None``: no automatic checkpoints.
+    checkpoint_every_days : int
+        Period of the automatic checkpoints, days (7).
 
     Attributes
     ----------
@@ -125,7 +141,8 @@ class MBRLController(BaseController):
     OPTIONS = {"init_steps": 65 * 96, "dataset_days": 120, "retrain_every_days": 7,
                "epochs": 30, "window": 20, "horizon": 5, "candidates": 8192, "hidden": 32,
                "gamma": 0.95, "default": "pid", "device": "auto", "threads": 2,
-               "method": "incremental", "obs_range": None}
+               "method": "incremental", "obs_range": None, "checkpoint": None,
+               "checkpoint_every_days": 7}
 
     def __init__(self, **options):
         super().__init__(**options)
@@ -173,10 +190,81 @@ class MBRLController(BaseController):
                                  f"same length, got {self.obs_range!r}")
             self._obs_low = np.where(np.isnan(low), -np.inf, low)
             self._obs_high = np.where(np.isnan(high), np.inf, high)
+        self.checkpoint_every_days = _positive_int(self.checkpoint_every_days,
+                                                   "checkpoint_every_days", owner)
+        if self.checkpoint is not None:
+            if not isinstance(self.checkpoint, (str, os.PathLike)):
+                raise ValueError(f"controller {owner!r}: checkpoint must be a file path or "
+                                 f"None, got {self.checkpoint!r}")
+            folder = Path(self.checkpoint).expanduser().resolve().parent
+            if not folder.is_dir():
+                raise ValueError(f"controller {owner!r}: checkpoint folder {folder} does not "
+                                 f"exist")
         self.trained = False
         self.trainings = self.training_failures = self.sensor_faults = 0
         self.log: list = []
         self.reports: list = []
+
+    # ------------------------------------------------------------- checkpoints
+    def save(self, path) -> Path:
+        """Write everything this controller has learned and holds to ``path``.
+
+        The file holds the whole controller — network weights, Adam state, normaliser, the
+        FIFO dataset and history, counters, logs, the default controller, the planner's
+        random generator — so :meth:`load` continues exactly where this one stands, given
+        the same code version. Call it between steps (after ``observe``, before the next
+        ``act``). The file is replaced atomically: a crash while writing leaves the previous
+        checkpoint intact.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            Checkpoint file; its folder must exist.
+
+        Returns
+        -------
+        pathlib.Path
+            The file written.
+        """
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        payload = {"format": CHECKPOINT_FORMAT, "class": _qualified_name(type(self)),
+                   "controller": self}
+        try:
+            torch.save(payload, tmp)
+        except (pickle.PicklingError, TypeError, AttributeError) as exc:
+            tmp.unlink(missing_ok=True)
+            raise TypeError(f"controller {self.name!r}: cannot checkpoint: {exc} (the default "
+                            f"controller {self.default!r} may not be picklable)") from exc
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def load(cls, path) -> "MBRLController":
+        """A controller restored from a :meth:`save` file, ready for its next ``act``.
+
+        The file is unpickled: load only checkpoints you trust.
+
+        Raises
+        ------
+        FileNotFoundError
+            If ``path`` does not exist.
+        ValueError
+            If the file is not a checkpoint of this controller class.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no checkpoint at {path}")
+        try:
+            payload = torch.load(path, weights_only=False, map_location="cpu")
+        except Exception as exc:
+            raise ValueError(f"{path} is not a readable controller checkpoint: "
+                             f"{type(exc).__name__}: {exc}") from exc
+        if (not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT
+                or not isinstance(payload.get("controller"), cls)):
+            found = payload.get("class") if isinstance(payload, dict) else type(payload)
+            raise ValueError(f"{path} is not a {cls.__name__} checkpoint (found {found!r})")
+        return payload["controller"]
 
     # ----------------------------------------------------------------- episode
     def reset(self, spec, model=None, seed=None):
@@ -217,12 +305,18 @@ class MBRLController(BaseController):
         self._retrain_steps = self.retrain_every_days * self.steps_per_day
         self._last_action = np.asarray(spec.nominal_action, dtype=float).copy()
         self._act_prev = None          # previous action seen by act() for the current step
+        self._saved_at = None          # step of the last automatic checkpoint
 
     def _rng_devices(self):
         return [self._device] if self._device.type == "cuda" else []
 
     # ------------------------------------------------------------------- acting
     def act(self, obs, info):
+        if (self.checkpoint is not None and self._steps > 0
+                and self._steps % (self.checkpoint_every_days * self.steps_per_day) == 0
+                and self._saved_at != self._steps):
+            self._saved_at = self._steps
+            self.save(self.checkpoint)
         t0 = time.perf_counter()
         spec = self.spec
         obs = np.asarray(obs, dtype=float).reshape(-1)

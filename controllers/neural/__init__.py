@@ -5,10 +5,13 @@ Torch is used only inside this package; its public helpers take and return numpy
 - :mod:`.dynamics`: :class:`DynamicsModel`, :class:`Normalizer`, :class:`WindowDataset`,
   :func:`train`, :func:`make_states`.
 - :mod:`.shooting`: :class:`ShootingMPC` (random shooting in the safety-aware delta space).
+- :mod:`.ensemble`: :class:`DynamicsEnsemble` (N models, for pessimistic planning).
 """
 from .dynamics import (DynamicsModel, Normalizer, TrainReport, WindowDataset, make_states,
                        resolve_device, train)
 from .shooting import PlanResult, RewardTerms, ShootingMPC
+from .ensemble import DynamicsEnsemble, combine_reports
 
 __all__ = ["DynamicsModel", "Normalizer", "TrainReport", "WindowDataset", "make_states",
-           "resolve_device", "train", "ShootingMPC", "PlanResult", "RewardTerms"]
+           "resolve_device", "train", "ShootingMPC", "PlanResult", "RewardTerms",
+           "DynamicsEnsemble", "combine_reports"]

@@ -1,4 +1,4 @@
-"""Experiments: rollouts behind one safety layer, KPIs, comparisons, results and the CLI.
+"""Experiments: rollouts behind one safety layer, KPIs, comparisons, sweeps, results, the CLI.
 
 >>> import toolkit
 >>> results = toolkit.compare("datacenter", ["rule-based", "pid"],
@@ -11,7 +11,9 @@ from .results import Results
 from .rollout import RolloutError, RolloutResult, build_plant, rollout
 from .safety import SafetyLayer, SafetyResult
 from .scenario import Scenario
+from .store import ResultStore
+from .sweep import Sweep, sweep
 
 __all__ = ["compare", "rollout", "Scenario", "Results", "SafetyLayer", "SafetyResult",
            "RolloutResult", "RolloutError", "CompareError", "RolloutTask", "run_task",
-           "build_plant"]
+           "build_plant", "sweep", "Sweep", "ResultStore"]

@@ -4,6 +4,8 @@ Examples
 --------
 ``toolkit compare`` runs the default comparison (the data center, a week in San Francisco);
 ``toolkit compare --plant single-zone --days 1 --controllers pid,constant --out out/``;
+``toolkit sweep --grid grid.yaml --store results/ --jobs 2`` runs a resumable sweep (see
+:mod:`toolkit.sweep` for the grid file);
 ``toolkit list`` shows the plants, controllers and bundled cities.
 """
 from __future__ import annotations
@@ -53,6 +55,25 @@ def build_parser() -> argparse.ArgumentParser:
                       help="output directory for CSV and plots (default: results/)")
     cmp_.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
+    swp = sub.add_parser("sweep", help="run a grid of rollouts into a resumable result store",
+                         description="Run every rollout of a grid file (plants, controllers "
+                         "and their option grids, scenarios, seeds; see toolkit.sweep) that the "
+                         "store does not hold yet, writing each to the store as it finishes. "
+                         "Re-running the same command after a crash runs only the missing "
+                         "rollouts. Prints the KPI table of the whole grid.")
+    swp.add_argument("--grid", required=True, help="YAML grid file")
+    swp.add_argument("--store", default="results",
+                     help="result store directory (default: results/)")
+    run_on = swp.add_mutually_exclusive_group()
+    run_on.add_argument("--jobs", type=int, default=1,
+                        help="local worker processes; 1 runs in this process (default 1)")
+    run_on.add_argument("--scheduler", default=None,
+                        help="address of a dask scheduler to run on, e.g. tcp://10.0.0.5:8786 "
+                        "(needs the dask extra)")
+    swp.add_argument("--out", default=None,
+                     help="also write kpis.csv, trajectories.csv.gz and comparison.png here")
+    swp.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
     sub.add_parser("list", help="list plants, controllers and bundled weather")
     return parser
 
@@ -72,6 +93,44 @@ def _scenarios(args):
                      seed=s) for c in cities for s in seeds]
 
 
+def _print_table(results) -> None:
+    with pd.option_context("display.width", 160, "display.max_columns", 20,
+                           "display.float_format", "{:.4g}".format):
+        print(results.summary().to_string())
+
+
+def _sweep(args) -> int:
+    import toolkit
+    from toolkit.sweep import load_grid
+
+    if args.jobs < 1:
+        raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
+    plan = toolkit.Sweep(load_grid(args.grid), args.store)
+    client = executor = None
+    if args.scheduler:
+        from dask.distributed import Client
+        client = Client(args.scheduler)
+        executor = client.get_executor()
+    elif args.jobs > 1:
+        executor = ProcessPoolExecutor(args.jobs)
+    try:
+        results = plan.run(executor, progress=not args.no_progress, raise_on_error=False)
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if client is not None:
+            client.close()
+    if not results.table.empty:
+        _print_table(results)
+    if args.out:
+        results.save(args.out)
+    print(f"\n{len(plan.tasks)} rollouts: {len(plan.ran)} ran now, {len(plan.reused)} were "
+          f"in the store, {len(results.errors)} failed; store {plan.store.path}")
+    for key, message in results.errors.items():
+        print(f"FAILED {key}: {message}", file=sys.stderr)
+    return 1 if results.errors else 0
+
+
 def _compare(args) -> int:
     import toolkit
 
@@ -84,9 +143,7 @@ def _compare(args) -> int:
     finally:
         if executor is not None:
             executor.shutdown()
-    with pd.option_context("display.width", 160, "display.max_columns", 20,
-                           "display.float_format", "{:.4g}".format):
-        print(results.summary().to_string())
+    _print_table(results)
     out = results.save(args.out)
     print(f"\nwrote {out}/kpis.csv, {out}/trajectories.csv.gz and {out}/comparison.png")
     for key, message in results.errors.items():
@@ -111,6 +168,8 @@ def main(argv=None) -> int:
     try:
         if args.command == "compare":
             return _compare(args)
+        if args.command == "sweep":
+            return _sweep(args)
         return _list()
     except (ValueError, TypeError, FileNotFoundError) as exc:
         print(f"toolkit: error: {exc}", file=sys.stderr)

@@ -8,9 +8,12 @@
 from __future__ import annotations
 
 import copy
+import logging
+import sys
 from concurrent.futures import Executor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from typing import Any, Iterable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 import pandas as pd
 from tqdm import tqdm   # the text bar: works in terminals and notebooks, no widgets
@@ -23,7 +26,8 @@ from .results import ID_COLUMNS, Results
 from .rollout import RolloutError, build_plant, rollout
 from .scenario import Scenario
 
-__all__ = ["compare", "RolloutTask", "run_task", "CompareError", "add_regret"]
+__all__ = ["compare", "RolloutTask", "run_task", "run_task_in_worker", "CompareError",
+           "add_regret", "build_tasks", "execute", "assemble", "describe_error"]
 
 
 class CompareError(RuntimeError):
@@ -81,6 +85,33 @@ def run_task(task: RolloutTask, progress=None) -> tuple[dict, pd.DataFrame]:
     traj.insert(0, "scenario", result.scenario)
     traj.insert(0, "plant", result.spec.name)
     return row, traj
+
+
+def run_task_in_worker(task: RolloutTask) -> tuple[dict, pd.DataFrame]:
+    """:func:`run_task` as shipped to an executor's worker process.
+
+    Worker processes (a dask worker, a spawned pool process) often have no logging set up, so
+    the progress lines that :func:`toolkit.rollout` logs for long rollouts would go nowhere;
+    this gives the ``toolkit`` logger a stderr handler at INFO level there, unless the worker
+    already configured logging (a forked pool inherits its parent's handlers).
+    """
+    logger = logging.getLogger("toolkit")
+    if not logger.handlers and not logging.getLogger().handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter(
+            "%(asctime)s %(name)s [pid %(process)d] %(levelname)s: %(message)s"))
+        logger.addHandler(handler)
+        logger.setLevel(logging.INFO)
+    return run_task(task)
+
+
+def describe_error(error: BaseException) -> str:
+    """One line for ``Results.errors``: the exception, and what to do when a worker died."""
+    text = f"{type(error).__name__}: {error}"
+    if isinstance(error, BrokenProcessPool):
+        text += (" (a worker process died: a crash, os._exit or the out-of-memory killer; "
+                 "the rollout did not finish and a re-run retries it)")
+    return text
 
 
 def _controller_entries(ctrls) -> list[tuple[str, Any, dict]]:
@@ -147,6 +178,116 @@ def _steps_of(plant, scenario: Scenario) -> int | None:
     return None
 
 
+def build_tasks(plant, controllers, scenarios) -> list[RolloutTask]:
+    """Check the arguments of :func:`compare` and turn them into tasks.
+
+    Everything that can be wrong with them (unknown plant, controller or option, a duplicate
+    label, a city that does not exist, a period longer than the weather) fails here, before any
+    rollout runs. Tasks are ordered plant × scenario × controller.
+
+    Returns
+    -------
+    list of RolloutTask
+    """
+    plant_list = list(plant) if isinstance(plant, (list, tuple)) else [plant]
+    if not plant_list:
+        raise ValueError("compare() needs at least one plant")
+    for p in plant_list:
+        if isinstance(p, str):
+            plants.plant_class(p)                      # unknown plant names fail early
+    if scenarios is None:
+        scenarios = [Scenario(city="SF")]
+    elif isinstance(scenarios, Scenario):
+        scenarios = [scenarios]
+    scenarios = list(scenarios)
+    if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
+        raise TypeError("scenarios must be a Scenario or a non-empty list of Scenario")
+    names = [s.name for s in scenarios]
+    if len(set(names)) != len(names):
+        raise ValueError(f"scenario labels must be unique, got {names}")
+    for p in plant_list:     # a bad city, weather file or period fails here, before any work
+        for s in scenarios:
+            build_plant(p, s).close()
+    entries = _controller_entries(controllers)
+    return [RolloutTask(p, c, options, label, s) for p in plant_list for s in scenarios
+            for label, c, options in entries]
+
+
+def execute(tasks: list[RolloutTask], executor: Executor | None,
+            on_done: Callable[[int, tuple | None, BaseException | None], Any],
+            step_progress: Callable[[int], Any] | None = None) -> None:
+    """Run ``tasks`` and call ``on_done(index, outcome, error)`` as each one finishes.
+
+    Parameters
+    ----------
+    tasks : list of RolloutTask
+    executor : concurrent.futures.Executor or None
+        None runs the tasks one after the other in this process; there only a
+        :class:`~toolkit.rollout.RolloutError` counts as the task's failure (anything else is a
+        bug and propagates). On an executor every exception of a task is its failure, including
+        a worker that died (``BrokenProcessPool``) or a task that could not be pickled.
+    on_done : callable
+        ``on_done(index, (row, trajectory), None)`` after a success,
+        ``on_done(index, None, exception)`` after a failure; called in this process, in
+        completion order.
+    step_progress : callable, optional
+        Passed to :func:`toolkit.rollout` as ``progress`` when running in this process.
+    """
+    if executor is None:
+        for i, task in enumerate(tasks):
+            try:
+                outcome = run_task(task, progress=step_progress)
+            except RolloutError as exc:
+                on_done(i, None, exc)
+            else:
+                on_done(i, outcome, None)
+        return
+    futures = {executor.submit(run_task_in_worker, task): i for i, task in enumerate(tasks)}
+    for future in as_completed(futures):
+        try:
+            outcome = future.result()
+        except Exception as exc:       # a failed rollout, or a worker that died
+            on_done(futures[future], None, exc)
+        else:
+            on_done(futures[future], outcome, None)
+
+
+def error_key(task: RolloutTask) -> tuple[str, str, str]:
+    """``(plant, scenario, controller)`` under which a failed task is listed in ``errors``."""
+    return (_plant_name(task.plant), task.scenario.name, task.label)
+
+
+def assemble(tasks: list[RolloutTask], outcomes: Mapping[int, tuple], errors: Mapping,
+             raise_on_error: bool, note: str = "") -> Results:
+    """Gather finished tasks into :class:`Results`, in task order, with the regret columns.
+
+    Parameters
+    ----------
+    tasks : list of RolloutTask
+    outcomes : mapping
+        ``{task index: (KPI row, trajectory)}`` of the tasks that finished.
+    errors : mapping
+        ``{(plant, scenario, controller): message}`` of the tasks that failed.
+    raise_on_error : bool
+        Raise :class:`CompareError` (carrying the results) when ``errors`` is not empty.
+    note : str
+        A last line for the error message.
+    """
+    done = sorted(outcomes)
+    rows = [outcomes[i][0] for i in done]
+    table = pd.DataFrame(rows, columns=None if rows else ID_COLUMNS)
+    if rows:
+        table = add_regret(table)
+    trajs = [outcomes[i][1] for i in done]
+    trajectories = pd.concat(trajs, ignore_index=True) if trajs else pd.DataFrame()
+    results = Results(table, trajectories, errors)
+    if errors and raise_on_error:
+        listing = "\n".join(f"  {k}: {v}" for k, v in errors.items())
+        message = f"{len(errors)} of {len(tasks)} rollouts failed:\n{listing}"
+        raise CompareError(message + (f"\n{note}" if note else ""), results)
+    return results
+
+
 def compare(plant="datacenter", controllers=("rule-based", "pid"),
             scenarios: Iterable[Scenario] | Scenario | None = None,
             executor: Executor | None = None, progress: bool = True,
@@ -168,8 +309,14 @@ def compare(plant="datacenter", controllers=("rule-based", "pid"),
     scenarios : Scenario or iterable of Scenario, optional
         Default: one week in San Francisco, seed 0.
     executor : concurrent.futures.Executor, optional
-        Where rollouts run (``ProcessPoolExecutor``, dask's ``client.get_executor()``...);
-        default: sequentially in this process. Tasks and results are picklable.
+        Where rollouts run; default: one after the other in this process. Any
+        ``concurrent.futures`` executor works: ``ProcessPoolExecutor(2)`` for the local cores,
+        or a dask cluster through ``dask.distributed.Client("tcp://scheduler:8786")
+        .get_executor()`` (``pip install -e ".[dask]"``). Each rollout ships as a small
+        picklable :class:`RolloutTask` (plant name or factory, controller name and options or
+        a controller object to copy, scenario); a controller given by name is built inside the
+        worker. The results are those of the sequential run: every random draw is seeded by
+        the scenario.
     progress : bool
         Show a tqdm progress bar (in simulated steps when they are known).
     raise_on_error : bool
@@ -180,75 +327,23 @@ def compare(plant="datacenter", controllers=("rule-based", "pid"),
     -------
     Results
     """
-    plant_list = list(plant) if isinstance(plant, (list, tuple)) else [plant]
-    if not plant_list:
-        raise ValueError("compare() needs at least one plant")
-    for p in plant_list:
-        if isinstance(p, str):
-            plants.plant_class(p)                      # unknown plant names fail early
-    if scenarios is None:
-        scenarios = [Scenario(city="SF")]
-    elif isinstance(scenarios, Scenario):
-        scenarios = [scenarios]
-    scenarios = list(scenarios)
-    if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
-        raise TypeError("scenarios must be a Scenario or a non-empty list of Scenario")
-    names = [s.name for s in scenarios]
-    if len(set(names)) != len(names):
-        raise ValueError(f"scenario labels must be unique, got {names}")
-    for p in plant_list:     # a bad city, weather file or period fails here, before any work
-        for s in scenarios:
-            build_plant(p, s).close()
-    tasks = [RolloutTask(p, c, options, label, s) for p in plant_list for s in scenarios
-             for label, c, options in _controller_entries(controllers)]
-
+    tasks = build_tasks(plant, controllers, scenarios)
     steps = [_steps_of(t.plant, t.scenario) for t in tasks]
     in_steps = all(n is not None for n in steps)
     bar = tqdm(total=sum(steps) if in_steps else len(tasks), disable=not progress,
                unit=" steps" if in_steps else " rollouts", desc="compare", leave=False)
-    rows, trajs, errors = [], [], {}
+    outcomes, errors = {}, {}
 
-    def record(task, outcome=None, error=None):
+    def on_done(i, outcome, error):
         if error is None:
-            rows.append(outcome[0])
-            trajs.append(outcome[1])
+            outcomes[i] = outcome
         else:
-            key = (_plant_name(task.plant), task.scenario.name, task.label)
-            errors[key] = f"{type(error).__name__}: {error}"
+            errors[error_key(tasks[i])] = describe_error(error)
+        if executor is not None or not in_steps:   # in this process, rollout() ticks steps
+            bar.update(steps[i] if in_steps else 1)
 
     try:
-        if executor is None:
-            for task in tasks:
-                update = bar.update if in_steps else None
-                try:
-                    record(task, run_task(task, progress=update))
-                except RolloutError as exc:
-                    record(task, error=exc)
-                if not in_steps:
-                    bar.update(1)
-        else:
-            futures = {executor.submit(run_task, task): (task, n) for task, n in zip(tasks, steps)}
-            for future in as_completed(futures):
-                task, n = futures[future]
-                try:
-                    record(task, future.result())
-                except Exception as exc:       # a worker that died, or a failed rollout
-                    record(task, error=exc)
-                bar.update(n if in_steps else 1)
+        execute(tasks, executor, on_done, step_progress=bar.update if in_steps else None)
     finally:
         bar.close()
-
-    order = {(_plant_name(t.plant), t.scenario.name, t.label): i for i, t in enumerate(tasks)}
-    table = pd.DataFrame(rows, columns=None if rows else ID_COLUMNS)
-    if rows:
-        table["_order"] = [order.get((r["plant"], r["scenario"], r["controller"]), 0)
-                           for r in rows]
-        table = table.sort_values("_order").drop(columns="_order").reset_index(drop=True)
-    if rows:
-        table = add_regret(table)
-    trajectories = pd.concat(trajs, ignore_index=True) if trajs else pd.DataFrame()
-    results = Results(table, trajectories, errors)
-    if errors and raise_on_error:
-        listing = "\n".join(f"  {k}: {v}" for k, v in errors.items())
-        raise CompareError(f"{len(errors)} of {len(tasks)} rollouts failed:\n{listing}", results)
-    return results
+    return assemble(tasks, outcomes, errors, raise_on_error)

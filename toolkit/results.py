@@ -148,8 +148,15 @@ class Results:
 
     @classmethod
     def load(cls, directory) -> "Results":
-        """Read results written by :meth:`save`."""
+        """Read results written by :meth:`save`, or every rollout of a sweep's store.
+
+        A directory holding a :class:`~toolkit.store.ResultStore` (``toolkit-store.json``) is
+        read with :meth:`from_store`; otherwise it must hold what :meth:`save` wrote.
+        """
         src = Path(directory)
+        from .store import is_store
+        if is_store(src):
+            return cls.from_store(src)
         if not (src / "kpis.csv").exists():
             raise FileNotFoundError(f"{src} holds no saved results (kpis.csv missing)")
         table = pd.read_csv(src / "kpis.csv")
@@ -160,3 +167,48 @@ class Results:
             for e in json.loads((src / "errors.json").read_text()):
                 errors[(e["plant"], e["scenario"], e["controller"])] = e["error"]
         return cls(table, trajectories, errors)
+
+    @classmethod
+    def from_store(cls, store, code_version: str | None = None,
+                   trajectories: bool = True) -> "Results":
+        """Every rollout in a sweep's result store (see :mod:`toolkit.store`).
+
+        Parameters
+        ----------
+        store : str, path or ResultStore
+            The store's directory.
+        code_version : str, optional
+            Only rollouts of this code version. Needed when the store holds the same
+            rollout from several versions of the code (an error names them).
+        trajectories : bool
+            Read the trajectories too (False reads only the small JSON records: the table).
+
+        Returns
+        -------
+        Results
+            Rows sorted by plant, scenario and controller, with the regret columns; no errors
+            (failed rollouts are not stored).
+        """
+        from .compare import add_regret
+        from .store import ResultStore
+
+        store = store if isinstance(store, ResultStore) else ResultStore(store, create=False)
+        keys, rows = [], []
+        for key in store.keys():
+            record = store.record(key)
+            if code_version is None or record["code_version"] == code_version:
+                keys.append(key)
+                rows.append(record["row"])
+        table = pd.DataFrame(rows, columns=None if rows else ID_COLUMNS)
+        repeated = table.duplicated(ID_COLUMNS, keep=False)
+        if repeated.any():
+            versions = sorted({store.record(k)["code_version"]
+                               for k, r in zip(keys, repeated) if r})
+            raise ValueError(f"the store {store.path} holds some rollouts from several code "
+                             f"versions {versions}; choose one with code_version=")
+        order = table.sort_values(ID_COLUMNS, kind="stable").index if rows else []
+        table = table.loc[order].reset_index(drop=True)
+        if rows:
+            table = add_regret(table)
+        trajs = [store.trajectory(keys[i]) for i in order] if trajectories else []
+        return cls(table, pd.concat(trajs, ignore_index=True) if trajs else pd.DataFrame())

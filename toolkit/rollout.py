@@ -3,10 +3,16 @@
 :func:`rollout` resets both, then every step: ``act`` (timed) → safety layer → ``env.step`` →
 ``observe``. It records every step in a DataFrame; KPIs are computed from that afterwards, so
 every controller is scored by the same code.
+
+A rollout that runs longer than :data:`PROGRESS_LOG_S` logs its progress (step, share done,
+elapsed and remaining wall time) on the ``toolkit.rollout`` logger at INFO level, so a long
+rollout on a worker process shows in that worker's log.
 """
 from __future__ import annotations
 
 import inspect
+import logging
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -22,7 +28,12 @@ from plants.spec import PlantSpec, Transition
 from .safety import SafetyLayer
 from .scenario import Scenario
 
-__all__ = ["rollout", "RolloutResult", "RolloutError", "build_plant"]
+__all__ = ["rollout", "RolloutResult", "RolloutError", "build_plant", "PROGRESS_LOG_S"]
+
+logger = logging.getLogger(__name__)
+
+#: Wall time between two progress lines of one rollout in the log, s.
+PROGRESS_LOG_S = 30.0
 
 
 class RolloutError(RuntimeError):
@@ -79,6 +90,14 @@ def build_plant(plant, scenario: Scenario):
     raise TypeError(f"plant must be a registry name or a factory, got {plant!r}")
 
 
+def _non_finite(spec: PlantSpec, obs: np.ndarray, reward: float) -> str:
+    """What is not finite in a plant's answer, for an error message."""
+    bad = [nm for nm, v in zip(spec.observation_names, obs) if not math.isfinite(v)]
+    if bad:
+        return f"a non-finite observation of {bad}"
+    return f"a non-finite reward ({reward!r})"
+
+
 def rollout(plant, controller, scenario: Scenario | None = None, *,
             progress: Callable[[int], Any] | None = None, label: str | None = None
             ) -> RolloutResult:
@@ -109,7 +128,8 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     Raises
     ------
     RolloutError
-        When the controller raises or returns an unusable action, or the plant fails; the
+        When the controller raises or returns an unusable action, or the plant fails or
+        returns a non-finite observation or reward (which would corrupt every KPI); the
         message names the controller, scenario and step.
     """
     scenario = scenario or Scenario()
@@ -144,44 +164,70 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     previous = np.array(spec.nominal_action, dtype=float)
     # Controllers that keep the base class's no-op observe() skip building Transitions.
     observes = getattr(type(controller), "observe", None) is not BaseController.observe
+    log_every = PROGRESS_LOG_S
+    next_log = time.perf_counter() + log_every
     k = 0
-    for k in range(n):
-        if forecast_steps:
-            info["forecast"] = env.forecast(forecast_steps)
-        t0 = time.perf_counter_ns()
-        try:
-            requested = controller.act(obs, info)
-        except Exception as exc:
-            raise RolloutError(f"{where}: act() raised at step {k}: "
-                               f"{type(exc).__name__}: {exc}") from exc
-        decision_ms[k] = (time.perf_counter_ns() - t0) * 1e-6
-        try:
-            safe = safety.apply(requested, previous)
-        except (TypeError, ValueError) as exc:
-            raise RolloutError(f"{where}: unusable action at step {k}: {exc}") from exc
-        try:
-            next_obs, reward, terminated, truncated, next_info = env.step(safe.action)
-        except Exception as exc:
-            raise RolloutError(f"{where}: plant {spec.name!r} failed at step {k}: "
-                               f"{type(exc).__name__}: {exc}") from exc
-        if observes:
-            controller.observe(Transition(obs, safe.action, reward, next_obs, terminated,
-                                          truncated, next_info))
-        obs_log[k] = next_obs
-        act_log[k] = safe.action
-        req_log[k] = requested          # as asked, NaN included (shape already checked)
-        dist_log[k] = info["disturbance"]
-        reward_log[k] = reward
-        intervened_log[k] = safe.intervened
-        previous, obs, info = safe.action, next_obs, next_info
-        if progress is not None and (k + 1) % 96 == 0:
-            progress(96)
-        if terminated or truncated:
-            break
+    try:
+        for k in range(n):
+            if forecast_steps:
+                info["forecast"] = env.forecast(forecast_steps)
+            t0 = time.perf_counter_ns()
+            try:
+                requested = controller.act(obs, info)
+            except Exception as exc:
+                raise RolloutError(f"{where}: act() raised at step {k}: "
+                                   f"{type(exc).__name__}: {exc}") from exc
+            decision_ms[k] = (time.perf_counter_ns() - t0) * 1e-6
+            try:
+                safe = safety.apply(requested, previous)
+            except (TypeError, ValueError) as exc:
+                raise RolloutError(f"{where}: unusable action at step {k}: {exc}") from exc
+            try:
+                next_obs, reward, terminated, truncated, next_info = env.step(safe.action)
+            except Exception as exc:
+                raise RolloutError(f"{where}: plant {spec.name!r} failed at step {k}: "
+                                   f"{type(exc).__name__}: {exc}") from exc
+            next_obs = np.asarray(next_obs, dtype=float)
+            if not (math.isfinite(next_obs.sum()) and math.isfinite(reward)):
+                raise RolloutError(f"{where}: plant {spec.name!r} returned "
+                                   f"{_non_finite(spec, next_obs, reward)} at step {k}; the "
+                                   "rollout stops so that no KPI is computed from it")
+            if observes:
+                try:
+                    controller.observe(Transition(obs, safe.action, reward, next_obs, terminated,
+                                                  truncated, next_info))
+                except Exception as exc:
+                    raise RolloutError(f"{where}: observe() raised at step {k}: "
+                                       f"{type(exc).__name__}: {exc}") from exc
+            obs_log[k] = next_obs
+            act_log[k] = safe.action
+            req_log[k] = requested          # as asked, NaN included (shape already checked)
+            dist_log[k] = info["disturbance"]
+            reward_log[k] = reward
+            intervened_log[k] = safe.intervened
+            previous, obs, info = safe.action, next_obs, next_info
+            if (k + 1) % 96 == 0:
+                if progress is not None:
+                    progress(96)
+                now = time.perf_counter()
+                if now >= next_log:
+                    next_log = now + log_every
+                    elapsed = now - start_wall
+                    logger.info("%s: step %d/%d (%.0f %%), %.0f s elapsed, about %.0f s left",
+                                where, k + 1, n, 100.0 * (k + 1) / n, elapsed,
+                                elapsed * (n - k - 1) / (k + 1))
+            if terminated or truncated:
+                break
+    except BaseException:
+        env.close()     # a simulator process or thread must not outlive its rollout
+        raise
     used = k + 1
     if progress is not None and used % 96:
         progress(used % 96)
     env.close()
+    wall = time.perf_counter() - start_wall
+    if wall >= log_every:
+        logger.info("%s: finished %d steps in %.0f s", where, used, wall)
     dt = spec.control_interval
     steps = np.arange(used)
     columns = {"step": steps, "time_s": env.start_day * 86400.0 + steps * dt}

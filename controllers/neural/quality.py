@@ -299,7 +299,8 @@ def _collect(plant, policy, spec, city, start_day, days, seed, plant_options):
 def deviation_table(plant: str = "datacenter", windows=(5, 10, 15, 20),
                     cities=("SF", "Golden", "Chicago", "Sterling"), horizon: int = 96,
                     train_days: int = 65, test_days: int = 7, epochs: int = 30,
-                    hidden: int = 32, seed: int = 0, data="random", *, train_start: int = 0,
+                    hidden: int = 32, seed: int = 0, data="random", *, batch: int = 128,
+                    lr: float = 1e-3, train_start: int = 0,
                     test_start: int | None = None, stride: int = 1, rel_floor: float = 0.1,
                     norm: str = "mean", device: str = "auto", plant_options=None,
                     progress: bool = True, details: bool = False):
@@ -332,6 +333,11 @@ def deviation_table(plant: str = "datacenter", windows=(5, 10, 15, 20),
         Training epochs per model (paper: M = 30); 0 scores the untrained network.
     hidden : int
         LSTM hidden size (paper: 32).
+    batch, lr : int, float
+        Mini-batch size and Adam learning rate of :func:`~controllers.neural.dynamics.train`
+        (paper: 128 and 1e-3). On random-action data the paper's 30 epochs of batch 128 are
+        too few optimiser steps for the network to learn much; smaller batches (more steps
+        per epoch) help.
     seed : int
         Seeds the models, the training split, the plants' noise and the random actions (the
         test run uses ``seed + 1``).
@@ -392,6 +398,9 @@ def deviation_table(plant: str = "datacenter", windows=(5, 10, 15, 20),
     H = _int_at_least(horizon, "horizon", 1)
     epochs = _int_at_least(epochs, "epochs", 0)
     hidden = _int_at_least(hidden, "hidden", 1)
+    batch = _int_at_least(batch, "batch", 1)
+    if isinstance(lr, bool) or not isinstance(lr, Real) or not (np.isfinite(lr) and lr > 0):
+        raise ValueError(f"lr must be a positive number, got {lr!r}")
     stride = _int_at_least(stride, "stride", 1)
     seed = _int_at_least(seed, "seed", 0)
     steps_per_day = 86400.0 / spec.control_interval
@@ -459,7 +468,7 @@ def deviation_table(plant: str = "datacenter", windows=(5, 10, 15, 20),
                     torch.manual_seed(seed)
                     model = DynamicsModel(n_obs + n_act, n_act, hidden=hidden, device=device)
                     t0 = time.perf_counter()
-                    report = train(model, dataset, epochs, seed=seed)
+                    report = train(model, dataset, epochs, batch=batch, lr=lr, seed=seed)
                     train_s = time.perf_counter() - t0
                 pred = open_loop(model, s_test, a_test, starts, H, W,
                                  action_columns=action_columns)[..., :n_obs]

@@ -204,6 +204,11 @@ TINY = dict(windows=(3, 5), horizon=8, train_days=2, test_days=1, epochs=1, hidd
             progress=False)
 
 
+def test_exported_from_the_package():
+    import controllers.neural as neural
+    assert neural.open_loop is open_loop and neural.deviation_table is deviation_table
+
+
 def test_deviation_table_shape_and_labels():
     table, details = deviation_table(cities=("SF", "Chicago"), details=True, **TINY)
     assert table.shape == (2, 2)
@@ -252,6 +257,8 @@ def test_deviation_table_from_given_trajectories():
     (dict(data="nope"), "data must be"),
     (dict(train_days=0), "train_days"),
     (dict(horizon=96), "too few"),
+    (dict(batch=0), "batch"),
+    (dict(lr=-1.0), "lr"),
 ])
 def test_deviation_table_rejects_bad_input(change, message):
     args = dict(TINY, cities=("SF",))

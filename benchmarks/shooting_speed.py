@@ -42,20 +42,26 @@ TARGET_MS = 25.0
 
 
 def rollout_flops(method: str, K: int, H: int, W: int, n_in: int, nh: int, n_s: int) -> float:
-    """FLOPs of one batched rollout (candidates' part; the batch-1 history runs excluded)."""
-    lstm_step = 2 * 4 * nh * (n_in + nh) + 4 * nh + 10 * nh     # gate matmuls, bias, cell
-    attend = 2 * nh + nh + 8 + 4 * nh                           # tanh·w, online softmax, Σ
+    """FLOPs of one batched rollout (candidates' part; the batch-1 history runs excluded).
+
+    ``incremental`` computes the input product ``w_ih·x`` once per horizon step (all windows
+    share the step's input) and the recurrent product ``w_hh·h`` only from step 1 on (at step
+    0 every window's state is still shared by the candidates).
+    """
+    x_mm, h_mm = 2 * 4 * nh * n_in, 2 * 4 * nh * nh
+    cell = 4 * nh + 10 * nh                                     # bias, activations, c, h
+    attend = 2 * nh + nh + 8 + 4 * nh                           # tanh·w, softmax, Σ e·h
     head = 2 * nh * n_s + 2 * nh
     if method == "full":
-        steps = H * W
-        attend_positions = H * W
+        steps, x_steps, h_steps, attend_positions = H * W, H * W, H * W, H * W
     elif method == "incremental":
         steps = H * (H + 1) // 2
-        attend_positions = steps
+        x_steps, h_steps, attend_positions = H, steps - H, steps
     else:
-        steps = H
+        steps, x_steps, h_steps = H, H, H - 1
         attend_positions = H * (H + 1) // 2
-    return float(K) * (steps * lstm_step + attend_positions * attend + H * head)
+    return float(K) * (x_steps * x_mm + h_steps * h_mm + steps * cell
+                       + attend_positions * attend + H * head)
 
 
 def median_ms(fn, repeats: int) -> float:
@@ -73,6 +79,134 @@ def matmul_gflops(repeats: int = 10, n: int = 2048) -> float:
     with torch.inference_mode():
         ms = median_ms(lambda: a @ b, repeats)
     return 2.0 * n ** 3 / (ms * 1e-3) / 1e9
+
+
+# --------------------------------------------------------------------------------------------
+# The previous exact incremental rollout (row-major (windows·K, 4nh) gates, online softmax with
+# a running maximum, weights rebuilt every call), kept only to time it against the current one
+# in the same run. ``legacy_rollout`` takes the arguments of ``DynamicsModel.rollout``.
+
+def legacy_rollout(model, history_states, history_actions, state, actions, action_columns=None):
+    """The previous ``DynamicsModel.rollout(method="incremental")`` (same numbers, slower)."""
+    stats = model.normalizer.tensors(model.device)
+    f32 = torch.float32
+    hs = torch.as_tensor(history_states, dtype=f32)
+    ha = torch.as_tensor(history_actions, dtype=f32)
+    s0 = torch.as_tensor(state, dtype=f32)
+    actions = torch.as_tensor(actions, dtype=f32)
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.inference_mode():
+            a_norm = (actions - stats["action_mean"]) / stats["action_std"]
+            x_hist = torch.cat([(hs - stats["state_mean"]) / stats["state_std"],
+                                (ha - stats["action_mean"]) / stats["action_std"]], dim=-1)
+            return _legacy_rollout_incremental(model, x_hist, s0, actions, a_norm, stats,
+                                               action_columns)
+    finally:
+        model.train(was_training)
+
+
+def _legacy_gate_weights(self):
+    """LSTM weights with the gates reordered (i, f, o, g): one sigmoid over 3·hidden."""
+    nh = self.hidden
+    order = torch.cat([torch.arange(0, 2 * nh), torch.arange(3 * nh, 4 * nh),
+                       torch.arange(2 * nh, 3 * nh)]).to(self.device)
+    w_ih = self.lstm.weight_ih_l0[order]
+    w_hh = self.lstm.weight_hh_l0[order]
+    bias = (self.lstm.bias_ih_l0 + self.lstm.bias_hh_l0)[order]
+    return w_ih.t().contiguous(), w_hh.t().contiguous(), bias
+
+def _legacy_history_terms(self, x_hist, H, nw, w_ih, w_hh, bias, w_att):
+    """LSTM over the history part of each window start, all starts in one batch.
+
+    Row ``j`` (window start ``j``) is zeroed until its first position, so each row is the
+    zero-state LSTM run over ``x_hist[j:]``. Returns its final ``(h, c)`` (nw, nh) and, per
+    window ``j < H``, the attention terms over its history positions (start ``j``; for
+    ``nw = 1`` every window reuses row 0's hidden states): max score ``m``, ``Σexp`` ``z``
+    and ``Σexp·h`` ``S``.
+    """
+    L, nh, dev = x_hist.shape[0], self.hidden, x_hist.device
+    h = torch.zeros(nw, nh, device=dev)
+    c = torch.zeros(nw, nh, device=dev)
+    states = torch.zeros(max(L, 1), nw, nh, device=dev)
+    xp = torch.addmm(bias, x_hist, w_ih) if L else None                # (L, 4nh)
+    for p in range(L):
+        if p < nw:
+            h[p:], c[p:] = 0.0, 0.0
+        g = torch.addmm(xp[p], h, w_hh)
+        g[:, :3 * nh].sigmoid_()
+        g[:, 3 * nh:].tanh_()
+        c = g[:, nh:2 * nh] * c + g[:, :nh] * g[:, 3 * nh:]
+        h = g[:, 2 * nh:3 * nh] * torch.tanh(c)
+        states[p] = h
+    if L < nw:                       # windows made of candidates only start from zero
+        h[L:], c[L:] = 0.0, 0.0
+    pos = torch.arange(max(L, 1), device=dev)[:, None]
+    start = torch.arange(H, device=dev)[None]
+    hist = states[:, torch.arange(H, device=dev).clamp_max(nw - 1)]         # (L, H, nh)
+    score = (torch.tanh(hist) @ w_att).masked_fill((pos < start) | (pos >= L), -torch.inf)
+    m = score.max(0).values
+    e = torch.exp(score - torch.where(torch.isfinite(m), m, 0.0))
+    return h, c, m, e.sum(0), torch.einsum("lh,lhn->hn", e, hist)
+
+def _legacy_rollout_incremental(self, x_hist, s0, actions, a_norm, stats, action_columns,
+                         stateful=False):
+    K, H, _ = actions.shape
+    nh = self.hidden
+    dev = x_hist.device
+    w_ih, w_hh, bias = _legacy_gate_weights(self)
+    w_att = self.attention.weight[0]
+    # Window j starts at t-W+1+j. Its history part x_hist[j:] is shared by all
+    # candidates: run the LSTM over it (batch 1) and keep its final (h, c) and its
+    # attention terms (running max m, Σexp z, Σexp·h S). Stateful: one run from j = 0,
+    # whose hidden states serve every window (an approximation of the trained model).
+    nw = 1 if stateful else H
+    h0, c0, m_hist, z_hist, S_hist = _legacy_history_terms(self, x_hist, H, nw, w_ih, w_hh, bias,
+                                                         w_att)
+    h = h0[:, None].expand(nw, K, nh).contiguous()
+    c = c0[:, None].expand(nw, K, nh).contiguous()
+    m = m_hist[:, None].expand(H, K).contiguous()
+    z = z_hist[:, None].expand(H, K).contiguous()
+    S = S_hist[:, None].expand(H, K, nh).contiguous()
+    gates = torch.empty(nw * K, 4 * nh, device=dev)
+    tmp = torch.empty(nw * K, nh, device=dev)
+    s = s0.expand(K, -1)
+    out = []
+    for i in range(H):
+        # One LSTM step at position t+i with the shared input, for every open window
+        # j ≥ i (stateful: the one carried state), then the online-softmax update.
+        lo = 0 if stateful else i
+        n = nw - lo
+        x = torch.cat([(s - stats["state_mean"]) / stats["state_std"], a_norm[:, i]], 1)
+        xp = torch.addmm(bias, x, w_ih)                           # (K, 4nh)
+        g = gates[:n * K]
+        torch.mm(h[lo:].view(n * K, nh), w_hh, out=g)
+        g.view(n, K, 4 * nh).add_(xp)
+        g[:, :3 * nh].sigmoid_()
+        g[:, 3 * nh:].tanh_()
+        cv, hv, t = c[lo:].view(n * K, nh), h[lo:].view(n * K, nh), tmp[:n * K]
+        cv.mul_(g[:, nh:2 * nh]).addcmul_(g[:, :nh], g[:, 3 * nh:])
+        torch.tanh(cv, out=t)
+        torch.mul(g[:, 2 * nh:3 * nh], t, out=hv)
+        torch.tanh(hv, out=t)
+        score = (t @ w_att).view(n, K)
+        if stateful:
+            score = score.expand(H - i, K)
+            hn_ = hv.view(1, K, nh).expand(H - i, K, nh)
+        else:
+            hn_ = hv.view(n, K, nh)
+        m_new = torch.maximum(m[i:], score)
+        scale = torch.exp(m[i:] - m_new)
+        e = torch.exp(score - m_new)
+        z[i:].mul_(scale).add_(e)
+        S[i:].mul_(scale[..., None]).addcmul_(e[..., None], hn_)
+        m[i:] = m_new
+        # Window i is complete: its prediction gives the next input's state.
+        context = S[i] / z[i][:, None]
+        s = self._next_state(s, self._head(context), actions[:, i], stats, action_columns)
+        out.append(s)
+    return torch.stack(out, dim=1)
 
 
 def main(argv=None) -> int:
@@ -121,6 +255,30 @@ def main(argv=None) -> int:
     print(f"speed-up of incremental over full-window recomputation: "
           f"{results['full'] / results['incremental']:.1f}x "
           f"(stateful approximation: {results['full'] / results['stateful']:.1f}x)")
+    # rollout alone, current vs previous implementation, interleaved so load hits both alike
+    mpc = ShootingMPC(model, spec, horizon=args.horizon, candidates=args.candidates,
+                      threads=None, seed=1)
+    cand = mpc.absolute_actions(mpc.sample(), prev)
+    cols = mpc.action_columns
+    rollouts = {"current": lambda: model.rollout(hist_s, hist_a, state, cand,
+                                                 method="incremental", action_columns=cols),
+                "previous": lambda: legacy_rollout(model, hist_s, hist_a, state, cand, cols)}
+    dev = torch.max(torch.abs(rollouts["current"]() - rollouts["previous"]())
+                    / torch.as_tensor(model.normalizer.delta_std, dtype=torch.float32))
+    times = {name: [] for name in rollouts}
+    for _ in range(args.repeats):
+        for name, fn in rollouts.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    med = {name: 1e3 * float(np.median(v)) for name, v in times.items()}
+    print(f"rollout alone (incremental, interleaved, {args.repeats} runs each): current "
+          f"{med['current']:.2f} ms, previous implementation {med['previous']:.2f} ms "
+          f"({med['previous'] / med['current']:.2f}x); max deviation {float(dev):.1e} "
+          f"(in state-change standard deviations); plan overhead outside the rollout "
+          f"≈ {results['incremental'] - med['current']:.2f} ms")
+    load = os.getloadavg()
+    print(f"load average at the end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     ok = results["incremental"] <= TARGET_MS
     print(f"{'PASS' if ok else 'FAIL'}: incremental median {results['incremental']:.2f} ms "
           f"vs target {TARGET_MS:.0f} ms")

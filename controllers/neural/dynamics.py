@@ -18,6 +18,7 @@ numpy arrays unless a method says otherwise.
 from __future__ import annotations
 
 import copy
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,6 +28,12 @@ from torch import nn
 #: ``DynamicsModel.rollout`` methods: exact full-window recomputation, its exact incremental
 #: equivalent, and the cheaper stateful approximation (see :meth:`DynamicsModel.rollout`).
 ROLLOUT_METHODS = ("incremental", "full", "stateful")
+
+_NORM_FIELDS = ("state_mean", "state_std", "action_mean", "action_std", "delta_mean",
+                "delta_std")
+# Per-model weights of the fast rollout (see DynamicsModel._inference_weights); weak keys,
+# so the cache never keeps a model alive and is not part of its state or pickle.
+_FAST_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 __all__ = ["ROLLOUT_METHODS", "Normalizer", "WindowDataset", "DynamicsModel", "TrainReport", "train",
            "make_states", "resolve_device", "guarded_epoch"]
@@ -307,7 +314,6 @@ class DynamicsModel(nn.Module):
             raise ValueError(f"method must be one of {ROLLOUT_METHODS}, got {method!r}")
         norm = self._require_normalizer()
         dev, f32 = self.device, torch.float32
-        stats = norm.tensors(dev)
         hs = torch.as_tensor(history_states, dtype=f32, device=dev)
         ha = torch.as_tensor(history_actions, dtype=f32, device=dev)
         s0 = torch.as_tensor(state, dtype=f32, device=dev)
@@ -318,6 +324,11 @@ class DynamicsModel(nn.Module):
             raise ValueError("history_states and history_actions need the same length")
         if H > W:
             raise ValueError(f"horizon {H} longer than the window {W} is not supported")
+        if method != "full":           # eval-mode maths throughout: dropout never applies
+            with torch.inference_mode():
+                return self._rollout_fast(hs, ha, s0, actions, action_columns,
+                                          stateful=method == "stateful")
+        stats = norm.tensors(dev)
         a_norm = (actions - stats["action_mean"]) / stats["action_std"]
         x_hist = torch.cat([(hs - stats["state_mean"]) / stats["state_std"],
                             (ha - stats["action_mean"]) / stats["action_std"]], dim=-1)
@@ -325,12 +336,7 @@ class DynamicsModel(nn.Module):
         self.eval()
         try:
             with torch.inference_mode():
-                if method == "full":
-                    return self._rollout_full(x_hist, s0, actions, a_norm, stats,
-                                              action_columns)
-                return self._rollout_incremental(x_hist, s0, actions, a_norm, stats,
-                                                 action_columns,
-                                                 stateful=method == "stateful")
+                return self._rollout_full(x_hist, s0, actions, a_norm, stats, action_columns)
         finally:
             self.train(was_training)
 
@@ -355,106 +361,181 @@ class DynamicsModel(nn.Module):
             out.append(s)
         return torch.stack(out, dim=1)
 
-    def _gate_weights(self):
-        """LSTM weights with the gates reordered (i, f, o, g): one sigmoid over 3·hidden."""
-        nh = self.hidden
-        order = torch.cat([torch.arange(0, 2 * nh), torch.arange(3 * nh, 4 * nh),
-                           torch.arange(2 * nh, 3 * nh)]).to(self.device)
-        w_ih = self.lstm.weight_ih_l0[order]
-        w_hh = self.lstm.weight_hh_l0[order]
-        bias = (self.lstm.bias_ih_l0 + self.lstm.bias_hh_l0)[order]
-        return w_ih.t().contiguous(), w_hh.t().contiguous(), bias
+    # ------------------------------------------------------------ fast inference
+    #: Largest ``‖w_att‖₁`` for which the attention softmax is computed without a running
+    #: maximum: every score is then in [-40, 40], so exp never overflows or underflows.
+    _FIXED_SHIFT_BOUND = 40.0
 
-    def _history_terms(self, x_hist, H, nw, w_ih, w_hh, bias, w_att):
-        """LSTM over the history part of each window start, all starts in one batch.
+    def _inference_weights(self):
+        """Weights of the fast rollout, rebuilt only when a parameter or the normaliser changes.
 
-        Row ``j`` (window start ``j``) is zeroed until its first position, so each row is the
-        zero-state LSTM run over ``x_hist[j:]``. Returns its final ``(h, c)`` (nw, nh) and, per
-        window ``j < H``, the attention terms over its history positions (start ``j``; for
-        ``nw = 1`` every window reuses row 0's hidden states): max score ``m``, ``Σexp`` ``z``
-        and ``Σexp·h`` ``S``.
+        Feature-major (gates along rows, candidates along columns): the LSTM gates reordered
+        to (i, f, o, g) so one ``sigmoid_`` covers a contiguous block. The cache
+        key holds each parameter with its storage pointer and in-place version counter (an
+        optimiser step or ``load_state_dict`` bumps it) and the normaliser's arrays.
+        """
+        norm = self._require_normalizer()
+        params = tuple(self.parameters())
+        key = tuple((p, p.data_ptr(), p._version) for p in params)
+        stats = tuple(np.asarray(getattr(norm, k), dtype=float) for k in _NORM_FIELDS)
+        cached = _FAST_CACHE.get(self)
+        if (cached is not None and len(cached[0]) == len(key)
+                and all(a[0] is b[0] and a[1:] == b[1:] for a, b in zip(cached[0], key))
+                and all(np.array_equal(a, b) for a, b in zip(cached[1], stats))):
+            return cached[2]
+        nh, dev, f32 = self.hidden, self.device, torch.float32
+        with torch.inference_mode():
+            order = torch.cat([torch.arange(0, 2 * nh), torch.arange(3 * nh, 4 * nh),
+                               torch.arange(2 * nh, 3 * nh)]).to(dev)
+            t = {k: torch.as_tensor(v, dtype=f32, device=dev)
+                 for k, v in zip(_NORM_FIELDS, stats)}
+            w_att = self.attention.weight[0].detach().clone()
+            weights = {
+                "w_ih": self.lstm.weight_ih_l0.detach()[order].contiguous(),      # (4nh, n_in)
+                "w_hh": self.lstm.weight_hh_l0.detach()[order].contiguous(),      # (4nh, nh)
+                "bias": (self.lstm.bias_ih_l0 + self.lstm.bias_hh_l0).detach()[order][:, None]
+                .contiguous(),
+                "w_att": w_att[None].contiguous(),                                # (1, nh)
+                "fixed_shift": float(w_att.abs().sum()) <= self._FIXED_SHIFT_BOUND,
+                "w_head": self.head.weight.detach().clone(),                     # (n_s, nh)
+                "b_head": self.head.bias.detach()[:, None].clone(),
+                "delta_std": t["delta_std"][:, None], "delta_mean": t["delta_mean"][:, None],
+                "in_mean": torch.cat([t["state_mean"], t["action_mean"]])[:, None],
+                "in_scale": (1.0 / torch.cat([t["state_std"], t["action_std"]]))[:, None],
+            }
+        _FAST_CACHE[self] = (key, stats, weights)
+        return weights
+
+    def _history_fast(self, x_hist, H, nw, wt):
+        """Shared LSTM runs over the history, one per window start, in one packed ``nn.LSTM``.
+
+        Row ``r`` is the zero-state run over ``x_hist[r:]`` (normalised inputs, (L, n_in)).
+        Window ``j < H`` uses row ``min(j, nw - 1)`` from absolute position ``j`` on
+        (``nw = H``: its own row; stateful ``nw = 1``: row 0's states serve every window).
+
+        Returns
+        -------
+        h0, c0 : Tensor, shape (nh, nw)
+            Final states of each row (zero for rows without history), feature-major.
+        z, S : Tensor, shape (H, 1) and (nh, H, 1)
+            Per window, ``Σ exp(score - shift)`` and ``Σ exp(score - shift)·h`` over its
+            history positions.
+        m : Tensor, shape (H, 1), or None
+            The windows' running maximum score (the shift); None with the fixed shift 0.
         """
         L, nh, dev = x_hist.shape[0], self.hidden, x_hist.device
-        h = torch.zeros(nw, nh, device=dev)
-        c = torch.zeros(nw, nh, device=dev)
-        states = torch.zeros(max(L, 1), nw, nh, device=dev)
-        xp = torch.addmm(bias, x_hist, w_ih) if L else None                # (L, 4nh)
-        for p in range(L):
-            if p < nw:
-                h[p:], c[p:] = 0.0, 0.0
-            g = torch.addmm(xp[p], h, w_hh)
-            g[:, :3 * nh].sigmoid_()
-            g[:, 3 * nh:].tanh_()
-            c = g[:, nh:2 * nh] * c + g[:, :nh] * g[:, 3 * nh:]
-            h = g[:, 2 * nh:3 * nh] * torch.tanh(c)
-            states[p] = h
-        if L < nw:                       # windows made of candidates only start from zero
-            h[L:], c[L:] = 0.0, 0.0
-        pos = torch.arange(max(L, 1), device=dev)[:, None]
-        start = torch.arange(H, device=dev)[None]
-        hist = states[:, torch.arange(H, device=dev).clamp_max(nw - 1)]         # (L, H, nh)
-        score = (torch.tanh(hist) @ w_att).masked_fill((pos < start) | (pos >= L), -torch.inf)
-        m = score.max(0).values
-        e = torch.exp(score - torch.where(torch.isfinite(m), m, 0.0))
-        return h, c, m, e.sum(0), torch.einsum("lh,lhn->hn", e, hist)
+        h0 = torch.zeros(nh, nw, device=dev)
+        c0 = torch.zeros(nh, nw, device=dev)
+        z = torch.zeros(H, 1, device=dev)
+        S = torch.zeros(nh, H, 1, device=dev)
+        m = None if wt["fixed_shift"] else torch.full((H, 1), -torch.inf, device=dev)
+        rows = min(nw, L)                       # rows with at least one history position
+        if rows == 0:
+            return h0, c0, z, S, m
+        lengths = L - torch.arange(rows)
+        pos = torch.arange(L)
+        idx = (torch.arange(rows)[:, None] + pos[None]).clamp_max(L - 1)      # (rows, L)
+        packed = nn.utils.rnn.pack_padded_sequence(x_hist[idx.to(dev)], lengths,
+                                                   batch_first=True)
+        out, (hn, cn) = self.lstm(packed)
+        states, _ = nn.utils.rnn.pad_packed_sequence(out, batch_first=True,
+                                                     total_length=L)         # (rows, L, nh)
+        h0[:, :rows], c0[:, :rows] = hn[0].t(), cn[0].t()
+        # window j: row r_j, local positions q with r_j + q >= j and q < L - r_j
+        j = torch.arange(H)
+        r = j.clamp_max(nw - 1)
+        valid = (pos[None] >= (j - r)[:, None]) & (pos[None] < (L - r)[:, None])   # (H, L)
+        valid &= (r < rows)[:, None]
+        hist = states[r.clamp_max(rows - 1).to(dev)]                          # (H, L, nh)
+        score = (torch.tanh(hist) @ wt["w_att"][0]).masked_fill(~valid.to(dev), -torch.inf)
+        if m is not None:
+            m = score.max(1, keepdim=True).values
+            score = score - torch.where(torch.isfinite(m), m, 0.0)
+        e = torch.exp(score)                                                  # 0 if invalid
+        z[:, 0] = e.sum(1)
+        S[:, :, 0] = torch.einsum("jl,jln->nj", e, hist)
+        return h0, c0, z, S, m
 
-    def _rollout_incremental(self, x_hist, s0, actions, a_norm, stats, action_columns,
-                             stateful=False):
-        K, H, _ = actions.shape
-        nh = self.hidden
-        dev = x_hist.device
-        w_ih, w_hh, bias = self._gate_weights()
-        w_att = self.attention.weight[0]
-        # Window j starts at t-W+1+j. Its history part x_hist[j:] is shared by all
-        # candidates: run the LSTM over it (batch 1) and keep its final (h, c) and its
-        # attention terms (running max m, Σexp z, Σexp·h S). Stateful: one run from j = 0,
-        # whose hidden states serve every window (an approximation of the trained model).
+    def _rollout_fast(self, hs, ha, s0, actions, action_columns, stateful=False):
+        """Incremental (or stateful) rollout, feature-major, with the cached weights.
+
+        Every candidate tensor is (features, windows, K), so each gate is a contiguous block
+        and every elementwise op is one long vectorised loop. The history (shared by all
+        candidates) runs at batch size ≤ H; at horizon step 0 the windows' recurrent states
+        are still shared, so their ``w_hh`` product is (4nh, nw) and broadcast.
+        """
+        wt = self._inference_weights()
+        K, H, n_a = actions.shape
+        nh, n_s, dev = self.hidden, self.n_state, hs.device
+        n_in = n_s + n_a
+        x_hist = torch.cat([hs, ha], dim=-1).sub_(wt["in_mean"][:, 0]).mul_(wt["in_scale"][:, 0])
         nw = 1 if stateful else H
-        h0, c0, m_hist, z_hist, S_hist = self._history_terms(x_hist, H, nw, w_ih, w_hh, bias,
-                                                             w_att)
-        h = h0[:, None].expand(nw, K, nh).contiguous()
-        c = c0[:, None].expand(nw, K, nh).contiguous()
-        m = m_hist[:, None].expand(H, K).contiguous()
-        z = z_hist[:, None].expand(H, K).contiguous()
-        S = S_hist[:, None].expand(H, K, nh).contiguous()
-        gates = torch.empty(nw * K, 4 * nh, device=dev)
-        tmp = torch.empty(nw * K, nh, device=dev)
-        s = s0.expand(K, -1)
-        out = []
+        h0, c0, z, S, m = self._history_fast(x_hist, H, nw, wt)
+        w_ih, w_hh, bias, w_att = wt["w_ih"], wt["w_hh"], wt["bias"], wt["w_att"]
+        # normalised inputs of every step, feature-major (H, n_in, K): the actions at once
+        x = torch.empty(H, n_in, K, device=dev)
+        a_fm = actions.permute(1, 2, 0)                                        # (H, n_a, K)
+        torch.sub(a_fm, wt["in_mean"][n_s:], out=x[:, n_s:]).mul_(wt["in_scale"][n_s:])
+        out = torch.empty(H, n_s, K, device=dev)
+        z = z.expand(H, K).contiguous()
+        S = S.expand(nh, H, K).contiguous()
+        if m is not None:
+            m = m.expand(H, K).contiguous()
+        s = s0[:, None].expand(n_s, K)
+        xp = torch.empty(4 * nh, K, device=dev)
+        g_buf = torch.empty(4 * nh * nw * K, device=dev)
+        t_buf = torch.empty(nh * nw * K, device=dev)
+        h = c = None
         for i in range(H):
-            # One LSTM step at position t+i with the shared input, for every open window
-            # j ≥ i (stateful: the one carried state), then the online-softmax update.
             lo = 0 if stateful else i
             n = nw - lo
-            x = torch.cat([(s - stats["state_mean"]) / stats["state_std"], a_norm[:, i]], 1)
-            xp = torch.addmm(bias, x, w_ih)                           # (K, 4nh)
-            g = gates[:n * K]
-            torch.mm(h[lo:].view(n * K, nh), w_hh, out=g)
-            g.view(n, K, 4 * nh).add_(xp)
-            g[:, :3 * nh].sigmoid_()
-            g[:, 3 * nh:].tanh_()
-            cv, hv, t = c[lo:].view(n * K, nh), h[lo:].view(n * K, nh), tmp[:n * K]
-            cv.mul_(g[:, nh:2 * nh]).addcmul_(g[:, :nh], g[:, 3 * nh:])
-            torch.tanh(cv, out=t)
-            torch.mul(g[:, 2 * nh:3 * nh], t, out=hv)
-            torch.tanh(hv, out=t)
-            score = (t @ w_att).view(n, K)
-            if stateful:
-                score = score.expand(H - i, K)
-                hn_ = hv.view(1, K, nh).expand(H - i, K, nh)
+            torch.sub(s, wt["in_mean"][:n_s], out=x[i, :n_s]).mul_(wt["in_scale"][:n_s])
+            torch.addmm(bias, w_ih, x[i], out=xp)                            # (4nh, K)
+            g = g_buf[:4 * nh * n * K].view(4 * nh, n, K)
+            if i == 0:       # shared recurrent states: (4nh, nw) broadcast over candidates
+                torch.add(xp[:, None, :], (w_hh @ h0)[:, :, None], out=g)
             else:
-                hn_ = hv.view(n, K, nh)
-            m_new = torch.maximum(m[i:], score)
-            scale = torch.exp(m[i:] - m_new)
-            e = torch.exp(score - m_new)
-            z[i:].mul_(scale).add_(e)
-            S[i:].mul_(scale[..., None]).addcmul_(e[..., None], hn_)
-            m[i:] = m_new
-            # Window i is complete: its prediction gives the next input's state.
-            context = S[i] / z[i][:, None]
-            s = self._next_state(s, self._head(context), actions[:, i], stats, action_columns)
-            out.append(s)
-        return torch.stack(out, dim=1)
+                torch.mm(w_hh, h[:, lo:].flatten(1), out=g.view(4 * nh, n * K))
+                g.add_(xp[:, None, :])
+            g[:3 * nh].sigmoid_()
+            g[3 * nh:].tanh_()
+            gi, gf, go, gg = g[:nh], g[nh:2 * nh], g[2 * nh:3 * nh], g[3 * nh:]
+            th = t_buf[:nh * n * K].view(nh, n, K)
+            if i == 0:
+                c = gf * c0[:, :, None]
+                c.addcmul_(gi, gg)
+                torch.tanh(c, out=th)
+                h = go * th
+                hv, cv = h, c
+            else:
+                hv, cv = h[:, lo:], c[:, lo:]
+                cv.mul_(gf).addcmul_(gi, gg)
+                torch.tanh(cv, out=th)
+                torch.mul(go, th, out=hv)
+            # attention of the new position, for every window still open (j ≥ i)
+            torch.tanh(hv, out=th)
+            score = torch.mm(w_att, th.view(nh, n * K)).view(n, K)
+            if stateful:
+                score, hv = score.expand(H - i, K), hv.expand(nh, H - i, K)
+            if m is None:                        # fixed shift 0: |score| ≤ ‖w_att‖₁ ≤ 40
+                e = score.exp_() if not stateful else score.exp()
+                z[i:].add_(e)
+            else:                                # running maximum (online softmax)
+                m_new = torch.maximum(m[i:], score)
+                scale = torch.exp(m[i:] - m_new)
+                e = torch.exp(score - m_new)
+                z[i:].mul_(scale).add_(e)
+                S[:, i:].mul_(scale)
+                m[i:] = m_new
+            S[:, i:].addcmul_(e, hv)
+            # window i is complete: its prediction is the next step's state
+            ctx = torch.div(S[:, i], z[i]).tanh_()
+            # s' = (s + Δ·σ_Δ) + μ_Δ in the reference's order: no drift of one ulp per step
+            delta = torch.addmm(wt["b_head"], wt["w_head"], ctx)
+            s = torch.addcmul(s, delta, wt["delta_std"], out=out[i]).add_(wt["delta_mean"])
+            if action_columns is not None:
+                s[action_columns] = a_fm[i]
+        return out.permute(2, 0, 1).contiguous()
 
 
 @dataclass

@@ -4,7 +4,7 @@ import pandas as pd
 import pytest
 import torch
 
-from controllers.neural.dynamics import DynamicsModel, Normalizer, WindowDataset, train
+from controllers.neural.dynamics import DynamicsModel, WindowDataset, train
 from controllers.neural.quality import deviation_percent, deviation_table, open_loop
 
 torch.set_num_threads(1)

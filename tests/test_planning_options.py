@@ -287,3 +287,18 @@ def test_ensemble_errors():
         ens.predict(np.zeros((1, 5, 2)), np.zeros((1, 5, 1)))
     with pytest.raises(ValueError):
         combine_reports([])
+
+
+def test_cem_planner_with_an_ensemble_resumes_identically_after_pickling(rng, tmp_path):
+    # mbrl checkpoints pickle the whole controller: the warm start and generator must travel
+    model, s, a = _trained_like(rng)
+    ens = DynamicsEnsemble(9, 4, members=2, hidden=8, device="cpu", seed=3)
+    ens.normalizer = model.normalizer
+    mpc = ShootingMPC(ens, SPEC, candidates=120, threads=None, seed=8, sampler="cem")
+    window = (s[:19], a[:19], s[19])
+    first = mpc.plan(*window, np.array([18.0, 18.0, 6.0, 6.0]))
+    torch.save(mpc, tmp_path / "planner.pt")
+    restored = torch.load(tmp_path / "planner.pt", weights_only=False)
+    one, two = mpc.plan(*window, first.action), restored.plan(*window, first.action)
+    np.testing.assert_array_equal(one.sequence, two.sequence)
+    np.testing.assert_array_equal(one.members, two.members)

@@ -27,7 +27,7 @@ from .rollout import RolloutError, build_plant, rollout
 from .scenario import Scenario
 
 __all__ = ["compare", "RolloutTask", "run_task", "run_task_in_worker", "CompareError",
-           "add_regret", "build_tasks", "execute", "assemble", "describe_error"]
+           "add_regret", "build_tasks", "execute", "assemble", "describe_error", "error_key"]
 
 
 class CompareError(RuntimeError):

@@ -73,7 +73,8 @@ def main(argv=None) -> int:
 
     print(f"\nmean {args.horizon}-step deviation d_H (%), plant {args.plant}, "
           f"{args.train_days} training days, {args.test_days} test days, {args.epochs} epochs, "
-          f"hidden {args.hidden}, batch {args.batch}, lr {args.lr:g}, norm {args.norm}, rel_floor {args.rel_floor}")
+          f"hidden {args.hidden}, batch {args.batch}, lr {args.lr:g}, norm {args.norm}, "
+          f"rel_floor {args.rel_floor}")
     with pd.option_context("display.float_format", "{:.2f}".format, "display.width", 160):
         print(table.to_string())
         if args.details:

@@ -2,7 +2,10 @@
 
 The paper (FACTS.md §1) scores its LSTM-attention model by the *H-step deviation percentage*
 
-.. math:: d_H = \\frac{1}{H} \\sum_{h=1}^{H} \\left\\| \\frac{o(t+h) - \\hat o(t+h)}{o(t+h)} \\right\\|
+.. math::
+
+    d_H = \\frac{1}{H} \\sum_{h=1}^{H}
+          \\left\\| \\frac{o(t+h) - \\hat o(t+h)}{o(t+h)} \\right\\|
 
 where :math:`\\hat o` is predicted *open loop*: the model starts from a true window of the last
 ``W`` (state, action) pairs and then feeds its own predictions back, given only the true

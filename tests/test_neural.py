@@ -187,3 +187,99 @@ def test_delta_and_clip_limits_hold_on_every_step():
         mpc.plan(np.zeros((19, 9)), np.zeros((19, 4)), np.zeros(9), prev, z=z[:, :3])
     with pytest.raises(ValueError):
         ShootingMPC(_ToyModel(), SPEC, horizon=0)
+
+
+def _rollout_pair(model, s, a, actions, columns=slice(5, 9)):
+    full = model.rollout(s[:19], a[:19], s[19], actions, method="full", action_columns=columns)
+    fast = model.rollout(s[:19], a[:19], s[19], actions, method="incremental",
+                         action_columns=columns)
+    scale = torch.as_tensor(model.normalizer.delta_std, dtype=torch.float32)
+    return full, fast, float(torch.max(torch.abs(full - fast) / scale))
+
+
+@pytest.mark.parametrize("horizon", [1, 4, 20])
+def test_incremental_rollout_with_large_attention_weights_uses_running_maximum(rng, horizon):
+    # ‖w_att‖₁ = 4000, far above the fixed-shift bound: scores reach ~±180, so exp(score)
+    # without the running maximum would overflow float32
+    model, s, a = _random_model(rng)
+    with torch.no_grad():
+        model.attention.weight.mul_(4000.0 / model.attention.weight.abs().sum())
+    actions = torch.as_tensor(18 + 3 * rng.uniform(-1, 1, size=(32, horizon, 4)),
+                              dtype=torch.float32)
+    full, fast, dev = _rollout_pair(model, s, a, actions)
+    assert torch.isfinite(fast).all() and dev < 1e-5
+
+
+def test_stateful_rollout_equals_one_continuous_lstm_run(rng):
+    # reference: the LSTM runs once over history + candidate steps from the first window's
+    # start; window i attends over its W positions of that single run
+    model, s, a = _random_model(rng)
+    model.eval()
+    norm, H, W = model.normalizer, 5, 20
+    actions = 18 + 3 * rng.uniform(-1, 1, size=(8, H, 4))
+    got = model.rollout(s[:19], a[:19], s[19], torch.as_tensor(actions, dtype=torch.float32),
+                        method="stateful", action_columns=slice(5, 9)).numpy()
+    for k in range(len(actions)):
+        states, acts = list(s[:19]), list(a[:19])
+        state = s[19]
+        for i in range(H):
+            states.append(state)
+            acts.append(actions[k, i])
+            x = torch.as_tensor(norm.inputs(np.array(states), np.array(acts))[None],
+                                dtype=torch.float32)
+            with torch.no_grad():
+                h, _ = model.lstm(x)
+                delta = model._head(model._attend(h[:, i:i + W]))[0].numpy()
+            state = state + norm.delta_inverse(delta)
+            state[5:9] = actions[k, i]
+            np.testing.assert_allclose(got[k, i], state, rtol=1e-5,
+                                       atol=1e-5 * norm.delta_std.max())
+
+
+def test_rollout_weight_cache_follows_training_and_normaliser(rng):
+    model, s, a = _random_model(rng, hidden=16)
+    actions = torch.as_tensor(18 + 3 * rng.uniform(-1, 1, size=(16, 5, 4)),
+                              dtype=torch.float32)
+    _, before, dev = _rollout_pair(model, s, a, actions)
+    assert dev < 1e-5
+    # an optimiser step changes the weights in place (same tensors, new version)
+    data = WindowDataset([(s, a)], window=20)
+    norm = model.normalizer
+    train(model, data, epochs=1, batch=64, lr=1e-2)
+    model.normalizer = norm
+    _, after, dev = _rollout_pair(model, s, a, actions)
+    assert dev < 1e-5 and not torch.allclose(before, after)
+    # load_state_dict copies into the same tensors: back to the first weights
+    state = {k: v.clone() for k, v in model.state_dict().items()}
+    with torch.no_grad():
+        model.head.bias.add_(1.0)
+    _, shifted, dev = _rollout_pair(model, s, a, actions)
+    assert dev < 1e-5 and not torch.allclose(after, shifted)
+    model.load_state_dict(state)
+    torch.testing.assert_close(_rollout_pair(model, s, a, actions)[1], after, rtol=0, atol=0)
+    # a replaced parameter tensor and a new normaliser are noticed too
+    with torch.no_grad():
+        model.attention.weight = torch.nn.Parameter(-model.attention.weight)
+    _, flipped, dev = _rollout_pair(model, s, a, actions)
+    assert dev < 1e-5 and not torch.allclose(after, flipped)
+    model.normalizer = WindowDataset([(s[::-1].copy(), a[::-1].copy())], window=20).normalizer()
+    _, renormed, dev = _rollout_pair(model, s, a, actions)
+    assert dev < 1e-5 and not torch.allclose(flipped, renormed)
+
+
+def test_plan_after_retrain_uses_the_new_weights(rng):
+    model, s, a = _random_model(rng, hidden=16)
+    fast = ShootingMPC(model, SPEC, horizon=5, candidates=256, threads=None, seed=2)
+    full = ShootingMPC(model, SPEC, horizon=5, candidates=256, method="full", threads=None)
+    z = fast.sample().numpy()
+    prev = np.array([18.0, 18.0, 6.0, 6.0])
+    args = (s[:19], a[:19], s[19], prev)
+    first = fast.plan(*args, z=z)
+    with torch.no_grad():                     # what an optimiser step does: in place
+        for p in model.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    second, reference = fast.plan(*args, z=z), full.plan(*args, z=z)
+    assert not np.allclose(first.predicted, second.predicted)
+    assert second.index == reference.index
+    np.testing.assert_allclose(second.predicted, reference.predicted, rtol=1e-5,
+                               atol=1e-5 * model.normalizer.delta_std.max())

@@ -322,6 +322,8 @@ def test_compare_and_sweep_on_dask_equal_the_sequential_run(tmp_path):
 
     sequential = toolkit.compare(**COMPARE)
     reference = toolkit.sweep(GRID, tmp_path / "sequential", progress=False)
+    grid_file = tmp_path / "grid.yaml"
+    grid_file.write_text(json.dumps(GRID))            # JSON is YAML
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                       dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
             Client(cluster) as client:
@@ -330,10 +332,18 @@ def test_compare_and_sweep_on_dask_equal_the_sequential_run(tmp_path):
         plan = toolkit.Sweep(GRID, tmp_path / "dask")
         swept = plan.run(executor=executor, progress=False)
         worker_pids = set(client.run(os.getpid).values())
+        # the command line, given the scheduler's address as a user would
+        cli = subprocess.run([sys.executable, "-m", "toolkit", "sweep", "--grid", str(grid_file),
+                              "--store", str(tmp_path / "cli"), "--no-progress",
+                              "--scheduler", cluster.scheduler_address],
+                             capture_output=True, text=True, timeout=300)
     assert os.getpid() not in worker_pids and len(worker_pids) == 2
     assert_same_results(sequential, on_dask)
     assert sorted(plan.ran) == sorted(plan.keys)
     assert_same_results(reference, swept)
+    assert cli.returncode == 0, cli.stderr
+    assert "6 rollouts: 6 ran now" in cli.stdout
+    assert_same_results(reference, toolkit.Sweep(GRID, tmp_path / "cli").run(progress=False))
 
 
 def test_sweep_on_a_process_pool_equals_the_sequential_run(tmp_path):

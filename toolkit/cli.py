@@ -11,6 +11,7 @@ Examples
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from concurrent.futures import ProcessPoolExecutor
 
@@ -106,10 +107,25 @@ def _sweep(args) -> int:
     if args.jobs < 1:
         raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
     plan = toolkit.Sweep(load_grid(args.grid), args.store)
+    # Failures as they happen, and the progress of long rollouts (also in forked workers).
+    log = logging.getLogger("toolkit")
+    if not log.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(asctime)s %(name)s: %(message)s"))
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
     client = executor = None
     if args.scheduler:
-        from dask.distributed import Client
-        client = Client(args.scheduler)
+        try:
+            from dask.distributed import Client
+        except ImportError:
+            raise ValueError("--scheduler needs dask.distributed: pip install -e "
+                             "\".[dask]\"") from None
+        try:
+            client = Client(args.scheduler, timeout="30s")
+        except OSError as exc:
+            raise ValueError(f"cannot reach the dask scheduler at {args.scheduler}: "
+                             f"{exc}") from None
         executor = client.get_executor()
     elif args.jobs > 1:
         executor = ProcessPoolExecutor(args.jobs)

@@ -58,10 +58,16 @@ def test_grid_over_unnamed_scenario_fields_gets_distinct_labels():
     grid = {"controllers": ["pid"],
             "scenarios": [{"days": 1, "city": "SF",
                            "grid": {"plant_options": [{"load_noise": 0.0},
-                                                      {"load_noise": 0.05}]}}]}
+                                                      {"load_noise": 0.05}]}},
+                          {"days": 1, "label": "hot", "grid": {"city": ["Golden"]}}],
+            "seeds": [0, 1]}
     names = [t.scenario.name for t in expand_grid(grid)]
     assert names == ['SF d0+1 s0 plant_options={"load_noise":0.0}',
-                     'SF d0+1 s0 plant_options={"load_noise":0.05}']
+                     'SF d0+1 s1 plant_options={"load_noise":0.0}',
+                     'SF d0+1 s0 plant_options={"load_noise":0.05}',
+                     'SF d0+1 s1 plant_options={"load_noise":0.05}',
+                     "hot s0 city=Golden", "hot s1 city=Golden"]
+    assert [t.scenario.seed for t in expand_grid(grid)] == [0, 1] * 3
 
 
 @pytest.mark.parametrize("grid, error, match", [
@@ -84,6 +90,8 @@ def test_grid_over_unnamed_scenario_fields_gets_distinct_labels():
     ({"controllers": ["pid"], "scenarios": [{"seed": 3, "days": 1}], "seeds": [0, 1]},
      ValueError, "seeds in one place"),
     ({"controllers": ["pid"], "seeds": [0.5]}, ValueError, "list of integers"),
+    ({"controllers": ["pid"], "scenarios": [{"days": 0}]}, ValueError,
+     r"scenarios\[0\]: Scenario.days must be positive"),
     ({"plant": "greenhouse", "controllers": ["pid"]}, ValueError, "unknown plant"),
 ])
 def test_grid_errors_name_the_problem(grid, error, match):

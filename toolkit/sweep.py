@@ -119,6 +119,23 @@ def _controllers(entries) -> dict[str, Any]:
     return out
 
 
+def _scenario(where: str, fields: dict, shown: dict, seed: int | None) -> Scenario:
+    """One Scenario; its label shows ``shown`` (grid values its default name would not)."""
+    if seed is not None:
+        fields = {**fields, "seed": seed}
+    try:
+        scenario = Scenario(**fields)
+    except (TypeError, ValueError) as exc:
+        raise type(exc)(f"{where}: {exc}") from None
+    label = fields.get("label")
+    if label and seed is not None:
+        label += f" s{seed}"
+    if shown:
+        label = (label or scenario.name) + " " + " ".join(f"{k}={_show(v)}"
+                                                          for k, v in shown.items())
+    return dataclasses.replace(scenario, label=label) if label else scenario
+
+
 def _scenarios(entries, seeds) -> list[Scenario]:
     """Grid ``scenarios`` and ``seeds`` → the list of Scenario objects."""
     if entries is None:
@@ -137,7 +154,7 @@ def _scenarios(entries, seeds) -> list[Scenario]:
             if seeds is not None and entry.seed != 0:
                 raise ValueError(f"{where}: has seed {entry.seed} and the grid has 'seeds'; "
                                  "set seeds in one place")
-            variants = [entry]
+            variants = [({f: getattr(entry, f) for f in _SCENARIO_FIELDS}, {})]
         elif isinstance(entry, Mapping):
             _reject_unknown(where, entry, _SCENARIO_FIELDS + ("grid",))
             fixed = {k: v for k, v in entry.items() if k != "grid"}
@@ -151,24 +168,15 @@ def _scenarios(entries, seeds) -> list[Scenario]:
                 if seeds is not None and "seed" in {**fixed, **combo}:
                     raise ValueError(f"{where}: sets 'seed' and the grid has 'seeds'; set "
                                      "seeds in one place")
-                fields = {**fixed, **combo}
-                scenario = Scenario(**fields)
-                unnamed = [k for k in combo if k not in _NAMED_FIELDS]
-                if unnamed or (combo and fixed.get("label")):
-                    shown = combo if fixed.get("label") else {k: combo[k] for k in unnamed}
-                    label = (fixed.get("label") or scenario.name) + " " + " ".join(
-                        f"{k}={_show(v)}" for k, v in shown.items())
-                    scenario = dataclasses.replace(scenario, label=label)
-                variants.append(scenario)
+                # an explicit label shows every grid value; a default name all but these
+                shown = combo if fixed.get("label") else {
+                    k: v for k, v in combo.items() if k not in _NAMED_FIELDS}
+                variants.append(({**fixed, **combo}, shown))
         else:
             raise TypeError(f"{where}: a mapping of Scenario fields or a Scenario; got {entry!r}")
-        for scenario in variants:
-            if seeds is None:
-                out.append(scenario)
-                continue
-            for seed in seeds:
-                label = f"{scenario.label} s{seed}" if scenario.label else None
-                out.append(dataclasses.replace(scenario, seed=seed, label=label))
+        for fields, shown in variants:
+            for seed in (seeds if seeds is not None else [None]):
+                out.append(_scenario(where, fields, shown, seed))
     return out
 
 

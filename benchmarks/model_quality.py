@@ -48,6 +48,8 @@ def main(argv=None) -> int:
                         help="'random' (safe random actions) or a controller name")
     parser.add_argument("--norm", default="mean", choices=["mean", "l2", "max"])
     parser.add_argument("--rel-floor", type=float, default=0.1)
+    parser.add_argument("--floor", type=float, nargs="+", default=None,
+                        help="absolute floor of each observation's denominator (plant units)")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or auto")
     parser.add_argument("--threads", type=int, default=2, help="torch threads")
     parser.add_argument("--details", action="store_true", help="per-component breakdown")
@@ -67,14 +69,14 @@ def main(argv=None) -> int:
         epochs=args.epochs, hidden=args.hidden, seed=args.seed, data=args.data,
         batch=args.batch, lr=args.lr,
         train_start=args.train_start, test_start=args.test_start, stride=args.stride,
-        rel_floor=args.rel_floor, norm=args.norm, device=args.device,
+        rel_floor=args.rel_floor, floor=args.floor, norm=args.norm, device=args.device,
         progress=not args.no_progress, details=True)
     wall = time.perf_counter() - t0
 
     print(f"\nmean {args.horizon}-step deviation d_H (%), plant {args.plant}, "
           f"{args.train_days} training days, {args.test_days} test days, {args.epochs} epochs, "
           f"hidden {args.hidden}, batch {args.batch}, lr {args.lr:g}, norm {args.norm}, "
-          f"rel_floor {args.rel_floor}")
+          f"rel_floor {args.rel_floor}, floor {args.floor}")
     with pd.option_context("display.float_format", "{:.2f}".format, "display.width", 160):
         print(table.to_string())
         if args.details:

@@ -265,3 +265,13 @@ def test_deviation_table_rejects_bad_input(change, message):
     args.update(change)
     with pytest.raises(ValueError, match=message):
         deviation_table(**args)
+
+
+def test_deviation_table_absolute_floor_lowers_near_zero_errors():
+    base = deviation_table(cities=("Chicago",), windows=(3,), horizon=8, train_days=2,
+                           test_days=1, epochs=1, hidden=4, progress=False)
+    # a 10 °C floor on T_out (near 0 °C in a Chicago January), none on the others
+    floored = deviation_table(cities=("Chicago",), windows=(3,), horizon=8, train_days=2,
+                              test_days=1, epochs=1, hidden=4, progress=False,
+                              floor=[10.0, 0.0, 0.0, 0.0, 0.0])
+    assert floored.iloc[0, 0] < base.iloc[0, 0]

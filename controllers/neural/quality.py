@@ -305,6 +305,7 @@ def deviation_table(plant: str = "datacenter", windows=(5, 10, 15, 20),
                     hidden: int = 32, seed: int = 0, data="random", *, batch: int = 128,
                     lr: float = 1e-3, train_start: int = 0,
                     test_start: int | None = None, stride: int = 1, rel_floor: float = 0.1,
+                    floor=None,
                     norm: str = "mean", device: str = "auto", plant_options=None,
                     progress: bool = True, details: bool = False):
     """The paper's table of H-step deviations: window lengths × cities, mean ``d_H`` in %.
@@ -357,7 +358,10 @@ def deviation_table(plant: str = "datacenter", windows=(5, 10, 15, 20),
         trained on the first 65 days of Algorithm 1 would face next).
     stride : int
         Steps between evaluated starts.
-    rel_floor, norm : see :func:`deviation_percent`.
+    rel_floor, floor, norm : see :func:`deviation_percent`. The relative floor is weak where a
+        component's mean magnitude is itself near 0 (``T_out`` in °C on winter days in
+        Chicago, Golden, Sterling): an absolute ``floor`` per observation (e.g. a few °C for
+        ``T_out``) then keeps its relative error meaningful.
     device : str
         ``"auto"``, ``"cpu"`` or ``"cuda"`` for the models.
     plant_options : Mapping, optional
@@ -475,7 +479,8 @@ def deviation_table(plant: str = "datacenter", windows=(5, 10, 15, 20),
                     train_s = time.perf_counter() - t0
                 pred = open_loop(model, s_test, a_test, starts, H, W,
                                  action_columns=action_columns)[..., :n_obs]
-                d = deviation_percent(truth, pred, rel_floor=rel_floor, norm=norm)
+                d = deviation_percent(truth, pred, rel_floor=rel_floor, floor=floor,
+                                      norm=norm)
                 table.loc[W, city] = d.mean()
                 row = {"window": W, "city": city, "d_H_mean": d.mean(),
                        "d_H_median": float(np.median(d)), "d_H_std": d.std(),
@@ -487,7 +492,8 @@ def deviation_table(plant: str = "datacenter", windows=(5, 10, 15, 20),
                     # Per-component figure with the same floors as the table's.
                     row[f"err_{name}_pct"] = deviation_percent(
                         truth[..., c:c + 1], pred[..., c:c + 1], rel_floor=rel_floor,
-                        mean=True)
+                        floor=None if floor is None else np.broadcast_to(
+                            np.asarray(floor, dtype=float), (n_obs,))[c], mean=True)
                 rows.append(row)
                 bar.update(1)
     finally:

@@ -93,6 +93,8 @@ def test_grid_over_unnamed_scenario_fields_gets_distinct_labels():
     ({"controllers": ["pid"], "scenarios": [{"days": 0}]}, ValueError,
      r"scenarios\[0\]: Scenario.days must be positive"),
     ({"plant": "greenhouse", "controllers": ["pid"]}, ValueError, "unknown plant"),
+    ({"plant": ["datacenter", "datacenter"], "controllers": ["pid"]}, ValueError,
+     "plants must be distinct"),
 ])
 def test_grid_errors_name_the_problem(grid, error, match):
     with pytest.raises(error, match=match):

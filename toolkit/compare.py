@@ -195,6 +195,9 @@ def build_tasks(plant, controllers, scenarios) -> list[RolloutTask]:
     for p in plant_list:
         if isinstance(p, str):
             plants.plant_class(p)                      # unknown plant names fail early
+    plant_names = [_plant_name(p) for p in plant_list]
+    if len(set(plant_names)) != len(plant_names):
+        raise ValueError(f"plants must be distinct, got {plant_names}")
     if scenarios is None:
         scenarios = [Scenario(city="SF")]
     elif isinstance(scenarios, Scenario):

@@ -124,24 +124,49 @@ def test_same_seed_same_trajectory(runs):
                                   learned.trajectory[cols].to_numpy())
 
 
-class _DropoutPlant(DataCenterPlant):
-    """The data center with one sensor dropout: T_west is NaN after step ``FAULT``."""
+class _DropoutSensor:
+    """A sensor between the plant and a controller that drops T_west at step ``FAULT``:
+    the controller sees NaN there (in ``act`` and in both transitions touching that
+    observation) while the plant and the KPIs stay clean."""
 
     FAULT = 250
 
-    def step(self, action):
-        obs, reward, term, trunc, info = super().step(action)
-        if info["step"] == self.FAULT:
-            obs = np.array(obs, dtype=float)
-            obs[1] = np.nan
-        return obs, reward, term, trunc, info
+    def __init__(self, controller):
+        self.controller = controller
+        self.name = controller.name
+        self._k = 0
+
+    def __getattr__(self, attr):
+        return getattr(self.controller, attr)
+
+    def _drop(self, obs):
+        obs = np.array(obs, dtype=float)
+        obs[1] = np.nan
+        return obs
+
+    def reset(self, spec, model=None, seed=None):
+        self._k = 0
+        self.controller.reset(spec, model, seed)
+
+    def act(self, obs, info):
+        return self.controller.act(self._drop(obs) if self._k == self.FAULT else obs, info)
+
+    def observe(self, t):
+        k, self._k = self._k, self._k + 1
+        if k == self.FAULT - 1:
+            t = Transition(t.obs, t.action, t.reward, self._drop(t.next_obs), t.terminated,
+                           t.truncated, t.info)
+        elif k == self.FAULT:
+            t = Transition(self._drop(t.obs), t.action, t.reward, t.next_obs, t.terminated,
+                           t.truncated, t.info)
+        self.controller.observe(t)
 
 
 def test_nan_observation_holds_the_action_and_is_kept_out_of_the_data():
     ctrl = MBRLController(**SMALL)
-    result = toolkit.rollout(lambda **kw: _DropoutPlant(**kw), ctrl,
+    result = toolkit.rollout("datacenter", _DropoutSensor(ctrl),
                              toolkit.Scenario(city="SF", days=3))
-    f = _DropoutPlant.FAULT
+    f = _DropoutSensor.FAULT
     a = _applied(result)
     assert ctrl.sensor_faults == 1
     assert ctrl.log[f]["phase"] == "fault"
@@ -174,3 +199,34 @@ def test_diverged_training_is_counted_and_the_default_keeps_acting(monkeypatch):
     assert ctrl.training_failures == ctrl.trainings == 2 and not ctrl.trained
     # no good weights ever: the default controller acted throughout
     np.testing.assert_array_equal(_applied(result), _applied(pid))
+
+
+@pytest.mark.parametrize("options", [dict(sampler="cem", cem_iterations=2),
+                                     dict(ensemble=2, pessimism="worst"),
+                                     dict(ensemble=2, pessimism="mean-std", sampler="cem")])
+def test_cem_and_ensemble_options_plan_within_limits(options):
+    ctrl = MBRLController(**SMALL, **options)
+    result = toolkit.rollout("datacenter", ctrl, toolkit.Scenario(city="SF", days=3))
+    phases = {e["phase"] for e in ctrl.log}
+    assert "mpc" in phases
+    applied = _applied(result)
+    steps = np.abs(np.diff(applied, axis=0))
+    assert np.all(steps <= SPEC.max_change + 1e-9)
+    assert np.all(applied >= SPEC.low - 1e-9) and np.all(applied <= SPEC.high + 1e-9)
+    assert result.trajectory["intervened"].sum() == 0
+    if options.get("ensemble", 1) > 1:
+        assert ctrl.net.n_members == 2
+        assert ctrl.planner.pessimism == options["pessimism"]
+    if options.get("sampler") == "cem":
+        assert ctrl.planner.sampler == "cem"
+
+
+def test_planner_options_are_checked_at_construction():
+    with pytest.raises(ValueError, match="sampler"):
+        MBRLController(sampler="bogus")
+    with pytest.raises(ValueError, match="elite_fraction"):
+        MBRLController(sampler="cem", elite_fraction=1.5)
+    with pytest.raises(ValueError, match="pessimism"):
+        MBRLController(ensemble=3, pessimism="optimistic")
+    with pytest.raises(ValueError, match="ensemble"):
+        MBRLController(ensemble=0)

@@ -263,6 +263,7 @@ class DAggerController(MBRLController):
     """
 
     name = "mbrl-dagger"
+    _warm_start = False          # the MPC also labels states out of order: no CEM warm start
     OPTIONS = dict(MBRLController.OPTIONS, label_capacity=10_000, label_every=1,
                    policy_epochs=30, policy_hidden=32)
 

@@ -53,6 +53,7 @@ import torch
 
 from ..base import BaseController
 from .dynamics import DynamicsModel, WindowDataset, make_states, resolve_device, train
+from .ensemble import DynamicsEnsemble, combine_reports
 from .shooting import ShootingMPC
 
 __all__ = ["MBRLController"]
@@ -111,6 +112,27 @@ class MBRLController(BaseController):
         Plausible ``(low, high)`` of every observation (NaN: no limit on that side); an
         observation outside it is a sensor fault like a non-finite one. ``None``: only
         non-finite values are faults.
+    sampler : {"uniform", "cem"}
+        How the planner draws its K sequences: the paper's i.i.d. uniform shooting, or the
+        cross-entropy method (K split over ``cem_iterations`` rounds, each refitting a
+        Gaussian in the delta space to the best ``elite_fraction``; see
+        :class:`~controllers.neural.shooting.ShootingMPC`). Beyond the paper.
+    cem_iterations : int
+        CEM rounds per decision (3).
+    elite_fraction : float
+        Share of each CEM round kept as elites, in (0, 1] (0.1).
+    ensemble : int
+        Number of dynamics models (1: the paper's single model). Above 1, a
+        :class:`~controllers.neural.ensemble.DynamicsEnsemble` of differently seeded members
+        is trained on the same data and the planner scores every sequence pessimistically
+        (``pessimism``). Beyond the paper.
+    pessimism : {"worst", "mean-std", "mean"}
+        Ensemble scoring: the worst member's return and violation, mean − κ·std, or the
+        plain mean (not pessimistic).
+    kappa : float
+        κ of ``"mean-std"`` (1.0).
+    bootstrap : bool
+        Train each ensemble member on a bootstrap resample of the windows (False).
     checkpoint : str or os.PathLike or None
         File the controller writes itself to (:meth:`save`) every ``checkpoint_every_days``
         days of steps, at the start of ``act`` — a step boundary, so :meth:`load` gives a
@@ -138,10 +160,13 @@ class MBRLController(BaseController):
 
     name = "mbrl"
     needs_model = False
+    _warm_start = True           # CEM warm start from the last plan (DAgger labels: False)
     OPTIONS = {"init_steps": 65 * 96, "dataset_days": 120, "retrain_every_days": 7,
                "epochs": 30, "window": 20, "horizon": 5, "candidates": 8192, "hidden": 32,
                "gamma": 0.95, "default": "pid", "device": "auto", "threads": 2,
-               "method": "incremental", "obs_range": None, "checkpoint": None,
+               "method": "incremental", "obs_range": None, "sampler": "uniform",
+               "cem_iterations": 3, "elite_fraction": 0.1, "ensemble": 1,
+               "pessimism": "worst", "kappa": 1.0, "bootstrap": False, "checkpoint": None,
                "checkpoint_every_days": 7}
 
     def __init__(self, **options):
@@ -190,6 +215,11 @@ class MBRLController(BaseController):
                                  f"same length, got {self.obs_range!r}")
             self._obs_low = np.where(np.isnan(low), -np.inf, low)
             self._obs_high = np.where(np.isnan(high), np.inf, high)
+        self.ensemble = _positive_int(self.ensemble, "ensemble", owner)
+        self.cem_iterations = _positive_int(self.cem_iterations, "cem_iterations", owner)
+        # ShootingMPC checks the planner options; build one now so a bad value fails here,
+        # not after 65 days of data collection.
+        self._planner_options()
         self.checkpoint_every_days = _positive_int(self.checkpoint_every_days,
                                                    "checkpoint_every_days", owner)
         if self.checkpoint is not None:
@@ -289,8 +319,13 @@ class MBRLController(BaseController):
                              f"{n_obs} observations")
         with torch.random.fork_rng(devices=self._rng_devices()):
             torch.manual_seed(self._seed)
-            self.net = DynamicsModel(n_obs + n_act, n_act, hidden=self.hidden,
-                                     device=str(self._device))
+            if self.ensemble > 1:
+                self.net = DynamicsEnsemble(n_obs + n_act, n_act, members=self.ensemble,
+                                            hidden=self.hidden, device=str(self._device),
+                                            seed=self._seed, bootstrap=bool(self.bootstrap))
+            else:
+                self.net = DynamicsModel(n_obs + n_act, n_act, hidden=self.hidden,
+                                         device=str(self._device))
         self.planner = None
         self.trained = False
         self.trainings = self.training_failures = self.sensor_faults = 0
@@ -452,18 +487,40 @@ class MBRLController(BaseController):
         run_seed = self._seed + 7919 * self.trainings
         with torch.random.fork_rng(devices=self._rng_devices()):
             torch.manual_seed(run_seed)
-            report = train(self.net, data, epochs=self.epochs, batch=128, lr=1e-3, split=0.8,
-                           seed=run_seed)
+            if self.ensemble > 1:
+                # each member keeps its own statistics when it fails (train_members)
+                report = combine_reports(self.net.train_members(
+                    data, epochs=self.epochs, batch=128, lr=1e-3, split=0.8, seed=run_seed))
+            else:
+                report = train(self.net, data, epochs=self.epochs, batch=128, lr=1e-3,
+                               split=0.8, seed=run_seed)
         self.trainings += 1
         self.reports.append(report)
         if report.diverged:
             self.training_failures += 1
-            if report.epochs == 0 and previous_norm is not None:
+            if report.epochs == 0 and previous_norm is not None and self.ensemble == 1:
                 self.net.normalizer = previous_norm     # weights unchanged: keep their stats
         if report.epochs > 0 or (self.trained and not report.diverged):
             self.trained = True
         if self.trained and self.planner is None:
-            self.planner = ShootingMPC(self.net, self.spec, horizon=self.horizon,
-                                       candidates=self.candidates, gamma=self.gamma,
-                                       method=self.method, threads=self.threads,
-                                       seed=self._seed)
+            self.planner = ShootingMPC(self.net, self.spec, seed=self._seed,
+                                       threads=self.threads, **self._planner_options())
+
+    def _planner_options(self) -> dict:
+        """ShootingMPC options of this controller (validated by building a throw-away
+        planner on a tiny model the first time)."""
+        options = dict(horizon=self.horizon, candidates=self.candidates, gamma=self.gamma,
+                       method=self.method, sampler=self.sampler,
+                       cem_iterations=self.cem_iterations, elite_fraction=self.elite_fraction,
+                       pessimism=self.pessimism, kappa=self.kappa,
+                       warm_start=self._warm_start)
+        if not getattr(self, "_planner_checked", False):
+            from plants.datacenter import DataCenterPlant
+            spec = DataCenterPlant.plant_spec
+            probe = DynamicsModel(spec.n_obs + spec.n_act, spec.n_act, hidden=1, device="cpu")
+            try:
+                ShootingMPC(probe, spec, seed=0, threads=None, **options)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"controller {self.name!r}: {exc}") from None
+            self._planner_checked = True
+        return options

@@ -18,6 +18,7 @@ numpy arrays unless a method says otherwise.
 from __future__ import annotations
 
 import copy
+import threading
 import weakref
 from dataclasses import dataclass, field
 
@@ -34,9 +35,29 @@ _NORM_FIELDS = ("state_mean", "state_std", "action_mean", "action_std", "delta_m
 # Per-model weights of the fast rollout (see DynamicsModel._inference_weights); weak keys,
 # so the cache never keeps a model alive and is not part of its state or pickle.
 _FAST_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_WORKSPACES: dict = {}
 
 __all__ = ["ROLLOUT_METHODS", "Normalizer", "WindowDataset", "DynamicsModel", "TrainReport", "train",
            "make_states", "resolve_device", "guarded_epoch"]
+
+
+def _workspace(device, **sizes) -> dict:
+    """Scratch tensors of the fast rollout, reused while the sizes stay the same.
+
+    Fresh buffers of tens of MB cost page faults on every call; one set is kept per thread
+    and device (only the last sizes), so concurrent rollouts in threads never share one.
+    """
+    slot = (threading.get_ident(), str(device))
+    cached = _WORKSPACES.get(slot)
+    if cached is not None and cached[0] == sizes:
+        return cached[1]
+    K, H, nw, nh = sizes["K"], sizes["H"], sizes["nw"], sizes["nh"]
+    shapes = {"x": (H, sizes["n_in"], K), "a_fm": (H, sizes["n_a"], K), "xp": (4 * nh, K),
+              "g": (4 * nh * nw * K,), "t": (nh * nw * K,), "h": (nh, nw, K),
+              "c": (nh, nw, K), "S": (nh, H, K), "z": (H, K), "m": (H, K)}
+    buffers = {k: torch.empty(v, device=device) for k, v in shapes.items()}
+    _WORKSPACES[slot] = (sizes, buffers)
+    return buffers
 
 
 def resolve_device(device: str | torch.device | None = "auto") -> torch.device:
@@ -470,22 +491,19 @@ class DynamicsModel(nn.Module):
         n_in = n_s + n_a
         x_hist = torch.cat([hs, ha], dim=-1).sub_(wt["in_mean"][:, 0]).mul_(wt["in_scale"][:, 0])
         nw = 1 if stateful else H
-        h0, c0, z, S, m = self._history_fast(x_hist, H, nw, wt)
+        h0, c0, z0, S0, m0 = self._history_fast(x_hist, H, nw, wt)
         w_ih, w_hh, bias, w_att = wt["w_ih"], wt["w_hh"], wt["bias"], wt["w_att"]
+        ws = _workspace(dev, K=K, H=H, nw=nw, nh=nh, n_in=n_in, n_a=n_a)
+        x, a_fm, xp, g_buf, t_buf = ws["x"], ws["a_fm"], ws["xp"], ws["g"], ws["t"]
+        h, c, S, z, m = ws["h"], ws["c"], ws["S"], ws["z"], None
         # normalised inputs of every step, feature-major (H, n_in, K): the actions at once
-        x = torch.empty(H, n_in, K, device=dev)
-        a_fm = actions.permute(1, 2, 0)                                        # (H, n_a, K)
+        a_fm.copy_(actions.permute(1, 2, 0))
         torch.sub(a_fm, wt["in_mean"][n_s:], out=x[:, n_s:]).mul_(wt["in_scale"][n_s:])
-        out = torch.empty(H, n_s, K, device=dev)
-        z = z.expand(H, K).contiguous()
-        S = S.expand(nh, H, K).contiguous()
-        if m is not None:
-            m = m.expand(H, K).contiguous()
+        out = torch.empty(K, H, n_s, device=dev)     # step i's states are out[:, i].t()
+        if m0 is not None:
+            m = ws["m"]
+            m.copy_(m0.expand(H, K))
         s = s0[:, None].expand(n_s, K)
-        xp = torch.empty(4 * nh, K, device=dev)
-        g_buf = torch.empty(4 * nh * nw * K, device=dev)
-        t_buf = torch.empty(nh * nw * K, device=dev)
-        h = c = None
         for i in range(H):
             lo = 0 if stateful else i
             n = nw - lo
@@ -497,15 +515,16 @@ class DynamicsModel(nn.Module):
             else:
                 torch.mm(w_hh, h[:, lo:].flatten(1), out=g.view(4 * nh, n * K))
                 g.add_(xp[:, None, :])
+            # one sigmoid_ and one tanh_ over contiguous blocks (sigmoid as 1 + tanh(x/2)
+            # with an affine pass measured no faster: the transcendentals dominate)
             g[:3 * nh].sigmoid_()
             g[3 * nh:].tanh_()
             gi, gf, go, gg = g[:nh], g[nh:2 * nh], g[2 * nh:3 * nh], g[3 * nh:]
             th = t_buf[:nh * n * K].view(nh, n, K)
             if i == 0:
-                c = gf * c0[:, :, None]
-                c.addcmul_(gi, gg)
+                torch.mul(gf, c0[:, :, None], out=c).addcmul_(gi, gg)
                 torch.tanh(c, out=th)
-                h = go * th
+                torch.mul(go, th, out=h)
                 hv, cv = h, c
             else:
                 hv, cv = h[:, lo:], c[:, lo:]
@@ -519,23 +538,31 @@ class DynamicsModel(nn.Module):
                 score, hv = score.expand(H - i, K), hv.expand(nh, H - i, K)
             if m is None:                        # fixed shift 0: |score| ≤ ‖w_att‖₁ ≤ 40
                 e = score.exp_() if not stateful else score.exp()
-                z[i:].add_(e)
             else:                                # running maximum (online softmax)
                 m_new = torch.maximum(m[i:], score)
                 scale = torch.exp(m[i:] - m_new)
                 e = torch.exp(score - m_new)
-                z[i:].mul_(scale).add_(e)
-                S[:, i:].mul_(scale)
                 m[i:] = m_new
-            S[:, i:].addcmul_(e, hv)
+                if i == 0:   # the history terms (·, 1) broadcast into the candidates' sums
+                    torch.mul(z0, scale, out=z)
+                    torch.mul(S0, scale, out=S)
+                else:
+                    z[i:].mul_(scale)
+                    S[:, i:].mul_(scale)
+            if i == 0 and m is None:
+                torch.add(z0, e, out=z)
+                torch.addcmul(S0, e, hv, out=S)
+            else:
+                z[i:].add_(e)
+                S[:, i:].addcmul_(e, hv)
             # window i is complete: its prediction is the next step's state
             ctx = torch.div(S[:, i], z[i]).tanh_()
             # s' = (s + Δ·σ_Δ) + μ_Δ in the reference's order: no drift of one ulp per step
             delta = torch.addmm(wt["b_head"], wt["w_head"], ctx)
-            s = torch.addcmul(s, delta, wt["delta_std"], out=out[i]).add_(wt["delta_mean"])
+            s = torch.addcmul(s, delta, wt["delta_std"], out=out[:, i].t()).add_(wt["delta_mean"])
             if action_columns is not None:
                 s[action_columns] = a_fm[i]
-        return out.permute(2, 0, 1).contiguous()
+        return out
 
 
 @dataclass

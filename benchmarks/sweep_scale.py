@@ -9,7 +9,10 @@ started and warmed before the clock starts.
 
 Reports, per configuration: the median wall time, rollouts per minute, the speed-up over one
 worker (medians of the same run), and the peak resident memory (``ru_maxrss``) of every
-worker process and of this process.
+worker process and of this process. As a control it also times a pure-Python busy loop on the
+largest pool, once alone and once per worker at the same time: the ratio is the parallelism the
+machine actually gave this run (on a machine shared with other jobs it can be far below the
+number of cores), the ceiling for the sweep's speed-up.
 
     python benchmarks/sweep_scale.py                       # 12 rollouts of 30 days, 3 repeats
     python benchmarks/sweep_scale.py --rollouts 8 --days 1 --repeats 2     # a quick look
@@ -49,6 +52,24 @@ def worker_peaks(pool: ProcessPoolExecutor, workers: int) -> dict[int, float]:
     return peaks
 
 
+def _burn(n: int) -> int:
+    total = 0
+    for i in range(n):
+        total += i * i
+    return total
+
+
+def available_parallelism(pool: ProcessPoolExecutor, workers: int,
+                          n: int = 5_000_000) -> float:
+    """Throughput of ``workers`` busy loops at once over that of one loop alone."""
+    start = time.perf_counter()
+    list(pool.map(_burn, [n]))
+    alone = time.perf_counter() - start
+    start = time.perf_counter()
+    list(pool.map(_burn, [n] * workers))
+    return workers * alone / (time.perf_counter() - start)
+
+
 def grid(rollouts: int, days: float) -> dict:
     if rollouts < 2 or rollouts % 2:
         raise SystemExit("--rollouts must be an even number >= 2 (two controllers per seed)")
@@ -85,11 +106,13 @@ def main(argv=None) -> int:
     for n, pool in pools.items():
         worker_peaks(pool, n)                   # start every worker before timing
     times: dict[str, list[float]] = {"in-process": [], **{f"{n} worker(s)": [] for n in counts}}
+    widest, ceilings = max(counts), []
     try:
         for _ in range(args.repeats):
             times["in-process"].append(timed_sweep(the_grid, None))
             for n, pool in pools.items():
                 times[f"{n} worker(s)"].append(timed_sweep(the_grid, pool))
+            ceilings.append(available_parallelism(pools[widest], widest))
         peaks = {n: worker_peaks(pool, n) for n, pool in pools.items()}
     finally:
         for pool in pools.values():
@@ -107,6 +130,9 @@ def main(argv=None) -> int:
                   ", ".join(f"{rss:.0f}" for rss in sorted(peaks[n].values())))
         print(f"{name:<14} {median:9.2f} {args.rollouts / median * 60:13.0f} "
               f"{base / median:15.2f}  {memory}")
+    print(f"control: {widest} CPU-bound busy loops at once ran "
+          f"{statistics.median(ceilings):.2f}x as fast as one alone (median; the parallelism "
+          "this machine gave the run)")
     return 0
 
 

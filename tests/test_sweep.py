@@ -216,7 +216,8 @@ def test_a_grown_grid_runs_only_the_new_rollouts(tmp_path):
 def test_store_round_trips_a_trajectory_bit_for_bit(tmp_path):
     store = ResultStore(tmp_path)
     traj = pd.DataFrame({"step": np.arange(4), "x": [0.1, np.nan, np.inf, -1e-300],
-                         "flag": [True, False, True, False], "phase": ["train"] * 2 + ["score"] * 2})
+                         "flag": [True, False, True, False],
+                         "phase": ["train"] * 2 + ["score"] * 2})
     row = {"plant": "p", "scenario": "s", "controller": "c", "pue": float("nan"), "n": 3}
     store.put("0" * 32, {"what": "test"}, "v", row, traj)
     pd.testing.assert_frame_equal(store.trajectory("0" * 32), traj, check_exact=True)

@@ -258,18 +258,18 @@ class ShootingMPC:
 
     def sample(self) -> torch.Tensor:
         """K fresh sequences ``z`` (K, H, n_act), i.i.d. uniform in [-1, 1]."""
-        z = torch.rand(self.candidates, self.horizon, self.spec.n_act,
-                       generator=self.generator)
-        return (2.0 * z - 1.0).to(self.device)
+        # uniform_(-1, 1) draws the same numbers as 2·rand - 1 (bit for bit), in one pass
+        z = torch.empty(self.candidates, self.horizon, self.spec.n_act).uniform_(
+            -1.0, 1.0, generator=self.generator)
+        return z.to(self.device)
 
     def absolute_actions(self, z: torch.Tensor, previous_action) -> torch.Tensor:
         """``a_i = clip(a_{i-1} + Δ·z_i, low, high)`` for every sequence (K, H, n_act)."""
         a = torch.as_tensor(previous_action, dtype=torch.float32, device=self.device)
         a = a.expand(z.shape[0], -1)
-        out = torch.empty_like(z)
+        out = self._delta * z                 # every step's Δ·z_i in one pass, then in place
         for i in range(z.shape[1]):
-            a = torch.minimum(torch.maximum(a + self._delta * z[:, i], self._low), self._high)
-            out[:, i] = a
+            a = torch.clamp(out[:, i].add_(a), self._low, self._high, out=out[:, i])
         return out
 
     def plan(self, history_states, history_actions, state, previous_action,

@@ -52,9 +52,10 @@ def _workspace(device, **sizes) -> dict:
     if cached is not None and cached[0] == sizes:
         return cached[1]
     K, H, nw, nh = sizes["K"], sizes["H"], sizes["nw"], sizes["nh"]
-    shapes = {"x": (H, sizes["n_in"], K), "a_fm": (H, sizes["n_a"], K), "xp": (4 * nh, K),
-              "g": (4 * nh * nw * K,), "t": (nh * nw * K,), "h": (nh, nw, K),
-              "c": (nh, nw, K), "S": (nh, H, K), "z": (H, K), "m": (H, K)}
+    shapes = {"hx": (nh + sizes["n_in"] + 1, nw, K), "a_fm": (H, sizes["n_a"], K),
+              "a_norm": (H, sizes["n_a"], K), "s": (H, sizes["n_s"], K),
+              "g": (4 * nh * nw * K,), "t": (nh * nw * K,), "c": (nh, nw, K),
+              "S": (nh, H, K), "z": (H, K), "m": (H, K)}
     buffers = {k: torch.empty(v, device=device) for k, v in shapes.items()}
     _WORKSPACES[slot] = (sizes, buffers)
     return buffers
@@ -424,6 +425,8 @@ class DynamicsModel(nn.Module):
                 "in_mean": torch.cat([t["state_mean"], t["action_mean"]])[:, None],
                 "in_scale": (1.0 / torch.cat([t["state_std"], t["action_std"]]))[:, None],
             }
+            weights["w_aug"] = torch.cat([weights["w_hh"], weights["w_ih"], weights["bias"]],
+                                         dim=1)                        # (4nh, nh + n_in + 1)
         _FAST_CACHE[self] = (key, stats, weights)
         return weights
 
@@ -492,14 +495,16 @@ class DynamicsModel(nn.Module):
         x_hist = torch.cat([hs, ha], dim=-1).sub_(wt["in_mean"][:, 0]).mul_(wt["in_scale"][:, 0])
         nw = 1 if stateful else H
         h0, c0, z0, S0, m0 = self._history_fast(x_hist, H, nw, wt)
-        w_ih, w_hh, bias, w_att = wt["w_ih"], wt["w_hh"], wt["bias"], wt["w_att"]
-        ws = _workspace(dev, K=K, H=H, nw=nw, nh=nh, n_in=n_in, n_a=n_a)
-        x, a_fm, xp, g_buf, t_buf = ws["x"], ws["a_fm"], ws["xp"], ws["g"], ws["t"]
-        h, c, S, z, m = ws["h"], ws["c"], ws["S"], ws["z"], None
-        # normalised inputs of every step, feature-major (H, n_in, K): the actions at once
-        a_fm.copy_(actions.permute(1, 2, 0))
-        torch.sub(a_fm, wt["in_mean"][n_s:], out=x[:, n_s:]).mul_(wt["in_scale"][n_s:])
-        out = torch.empty(K, H, n_s, device=dev)     # step i's states are out[:, i].t()
+        w_hh, w_aug, w_att = wt["w_hh"], wt["w_aug"], wt["w_att"]
+        ws = _workspace(dev, K=K, H=H, nw=nw, nh=nh, n_in=n_in, n_s=n_s, n_a=n_a)
+        hx, a_fm, a_norm, s_buf = ws["hx"], ws["a_fm"], ws["a_norm"], ws["s"]
+        g_buf, t_buf, c, S, z, m = ws["g"], ws["t"], ws["c"], ws["S"], ws["z"], None
+        # rows of hx: h (nh), the step's normalised input (n_in), 1 (bias): every window's
+        # gates w_hh·h + w_ih·x + b come from one matmul with w_aug = [w_hh | w_ih | b]
+        h, x_rows = hx[:nh], slice(nh, nh + n_in)
+        hx[nh + n_in].fill_(1.0)
+        a_fm.copy_(actions.permute(1, 2, 0))                                  # (H, n_a, K)
+        torch.sub(a_fm, wt["in_mean"][n_s:], out=a_norm).mul_(wt["in_scale"][n_s:])
         if m0 is not None:
             m = ws["m"]
             m.copy_(m0.expand(H, K))
@@ -507,14 +512,16 @@ class DynamicsModel(nn.Module):
         for i in range(H):
             lo = 0 if stateful else i
             n = nw - lo
-            torch.sub(s, wt["in_mean"][:n_s], out=x[i, :n_s]).mul_(wt["in_scale"][:n_s])
-            torch.addmm(bias, w_ih, x[i], out=xp)                            # (4nh, K)
+            torch.sub(s, wt["in_mean"][:n_s], out=hx[nh:nh + n_s, lo]).mul_(wt["in_scale"][:n_s])
+            hx[nh + n_s:nh + n_in, lo] = a_norm[i]
             g = g_buf[:4 * nh * n * K].view(4 * nh, n, K)
             if i == 0:       # shared recurrent states: (4nh, nw) broadcast over candidates
+                xp = torch.mm(w_aug[:, nh:], hx[nh:, 0])                      # (4nh, K)
                 torch.add(xp[:, None, :], (w_hh @ h0)[:, :, None], out=g)
             else:
-                torch.mm(w_hh, h[:, lo:].flatten(1), out=g.view(4 * nh, n * K))
-                g.add_(xp[:, None, :])
+                if n > 1:    # the same input for every open window
+                    hx[x_rows, lo + 1:] = hx[x_rows, lo:lo + 1]
+                torch.mm(w_aug, hx[:, lo:].flatten(1), out=g.view(4 * nh, n * K))
             # one sigmoid_ and one tanh_ over contiguous blocks (sigmoid as 1 + tanh(x/2)
             # with an affine pass measured no faster: the transcendentals dominate)
             g[:3 * nh].sigmoid_()
@@ -556,13 +563,13 @@ class DynamicsModel(nn.Module):
                 z[i:].add_(e)
                 S[:, i:].addcmul_(e, hv)
             # window i is complete: its prediction is the next step's state
-            ctx = torch.div(S[:, i], z[i]).tanh_()
+            ctx = torch.mul(S[:, i], z[i].reciprocal()).tanh_()
             # s' = (s + Δ·σ_Δ) + μ_Δ in the reference's order: no drift of one ulp per step
             delta = torch.addmm(wt["b_head"], wt["w_head"], ctx)
-            s = torch.addcmul(s, delta, wt["delta_std"], out=out[:, i].t()).add_(wt["delta_mean"])
+            s = torch.addcmul(s, delta, wt["delta_std"], out=s_buf[i]).add_(wt["delta_mean"])
             if action_columns is not None:
                 s[action_columns] = a_fm[i]
-        return out
+        return s_buf.permute(2, 0, 1).contiguous()
 
 
 @dataclass

@@ -2,7 +2,7 @@
 
 >>> import controllers
 >>> controllers.names()
-['constant', 'rule-based', 'pid', 'lqr', 'lqr+observer', 'lqr+kalman', 'linear-mpc', 'nonlinear-mpc', 'mbrl', 'mbrl-dagger', 'ppo']
+['constant', 'rule-based', 'random', 'pid', 'lqr', 'lqr+observer', 'lqr+kalman', 'linear-mpc', 'nonlinear-mpc', 'mbrl', 'mbrl-dagger', 'ppo']
 >>> ctrl = controllers.make("pid", kp=0.5)
 
 Every controller follows :class:`~controllers.base.Controller`: ``reset(spec, model, seed)``,
@@ -20,6 +20,7 @@ __all__ = ["names", "make", "Controller", "BaseController"]
 _REGISTRY = {
     "constant": "controllers.baselines:ConstantController",
     "rule-based": "controllers.baselines:RuleBasedController",
+    "random": "controllers.baselines:RandomController",
     "pid": "controllers.pid:PIDController",
     "lqr": "controllers.lqr:LQRController",
     "lqr+observer": "controllers.lqr:LQRObserverController",

@@ -8,9 +8,12 @@ toolkit's defaults for each plant are listed in :data:`RULE_BASED_DEFAULTS`.
 from __future__ import annotations
 
 
+import numpy as np
+
 from .base import BaseController
 
-__all__ = ["ConstantController", "RuleBasedController", "RULE_BASED_DEFAULTS"]
+__all__ = ["ConstantController", "RuleBasedController", "RandomController",
+           "RULE_BASED_DEFAULTS"]
 
 #: Fixed actions of the rule-based controller per plant, in the plant's action units.
 #: Data center: supply air at 16 °C and 7 kg/s per zone (the paper's fixed flow): this holds the
@@ -61,3 +64,46 @@ class RuleBasedController(ConstantController):
             super(ConstantController, self).reset(spec, model, seed)
         else:
             super().reset(spec, model, seed)
+
+
+class RandomController(BaseController):
+    """Random safe exploration: a seeded random walk in the safety-aware action space.
+
+    Every ``hold`` steps a new ``z`` is drawn uniformly from ``[-scale, scale]^n_act`` and the
+    action moves by ``Δ·z`` from the previous one (Δ = the rate limit), clipped to the bounds
+    — the paper's random action sequences, used as exploration data for learned models
+    (``mbrl``'s ``default``, the H-step deviation table).
+
+    Parameters
+    ----------
+    hold : int
+        Steps each draw is held (1: a new move every step).
+    scale : float
+        Largest move as a share of the rate limit, in (0, 1] (1).
+    """
+
+    name = "random"
+    OPTIONS = {"hold": 1, "scale": 1.0}
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        if isinstance(self.hold, bool) or int(self.hold) != self.hold or self.hold < 1:
+            raise ValueError(f"controller {self.name!r}: hold must be an integer >= 1, "
+                             f"got {self.hold!r}")
+        if not 0.0 < float(self.scale) <= 1.0:
+            raise ValueError(f"controller {self.name!r}: scale must be in (0, 1], "
+                             f"got {self.scale!r}")
+
+    def reset(self, spec, model=None, seed=None):
+        super().reset(spec, model, seed)
+        self._delta = np.where(np.isfinite(spec.max_change), spec.max_change,
+                               spec.high - spec.low)
+        self._k = 0
+        self._z = np.zeros(spec.n_act)
+
+    def act(self, obs, info):
+        prev = np.asarray(info.get("previous_action", self.spec.nominal_action), dtype=float)
+        if self._k % int(self.hold) == 0:
+            self._z = self.rng.uniform(-self.scale, self.scale, self.spec.n_act)
+        self._k += 1
+        return np.clip(prev + self._delta * self._z, self.spec.low, self.spec.high)

@@ -230,3 +230,15 @@ def test_planner_options_are_checked_at_construction():
         MBRLController(ensemble=3, pessimism="optimistic")
     with pytest.raises(ValueError, match="ensemble"):
         MBRLController(ensemble=0)
+
+
+def test_reward_options_reach_the_planner():
+    ctrl = MBRLController(**SMALL, comfort_bonus=0.0, band_margin=0.5)
+    toolkit.rollout("datacenter", ctrl, toolkit.Scenario(city="SF", days=3))
+    reward = ctrl.planner.reward
+    assert reward.comfort_bonus == 0.0
+    assert reward.low == (22.5, 22.5) and reward.high == (24.5, 24.5)
+    with pytest.raises(ValueError, match="band_margin"):
+        MBRLController(band_margin=1.5)
+    with pytest.raises(ValueError, match="comfort_bonus"):
+        MBRLController(comfort_bonus=-1.0)

@@ -283,3 +283,22 @@ def test_plan_after_retrain_uses_the_new_weights(rng):
     assert second.index == reference.index
     np.testing.assert_allclose(second.predicted, reference.predicted, rtol=1e-5,
                                atol=1e-5 * model.normalizer.delta_std.max())
+
+
+def test_reward_terms_comfort_bonus_and_band_margin_by_hand():
+    import torch
+    from controllers.neural.shooting import RewardTerms
+    from plants.datacenter import DataCenterPlant
+    spec = DataCenterPlant.plant_spec
+    obs = torch.tensor([[10.0, 23.5, 25.2, 1e5, 5e3]])      # east 0.2 K above the band
+    paper = RewardTerms.from_spec(spec)
+    r, v = paper.evaluate(obs)
+    bonus = 1.0 + np.exp(-0.5 * 1.7 ** 2)
+    assert float(v) == pytest.approx(0.2, abs=1e-5)
+    assert float(r) == pytest.approx(bonus - 0.1 * 0.2 - 1.05, abs=1e-5)
+    economic = RewardTerms.from_spec(spec, comfort_bonus=0.0, band_margin=0.5)
+    r, v = economic.evaluate(obs)
+    assert float(v) == pytest.approx(0.7, abs=1e-5)          # against 22.5 - 24.5
+    assert float(r) == pytest.approx(-0.1 * 0.7 - 1.05, abs=1e-5)
+    with pytest.raises(ValueError, match="band_margin"):
+        RewardTerms.from_spec(spec, band_margin=1.5)

@@ -54,7 +54,7 @@ import torch
 from ..base import BaseController
 from .dynamics import DynamicsModel, WindowDataset, make_states, resolve_device, train
 from .ensemble import DynamicsEnsemble, combine_reports
-from .shooting import ShootingMPC
+from .shooting import RewardTerms, ShootingMPC
 
 __all__ = ["MBRLController"]
 
@@ -133,6 +133,13 @@ class MBRLController(BaseController):
         κ of ``"mean-std"`` (1.0).
     bootstrap : bool
         Train each ensemble member on a bootstrap resample of the windows (False).
+    comfort_bonus : float
+        Weight of the reward's Gaussian comfort bonus in the planner's cost (1: the paper's
+        reward; 0: energy against the comfort band, the economic objective of the linear MPC
+        and the oracle). See :class:`~controllers.neural.shooting.RewardTerms`.
+    band_margin : float
+        The planner keeps the predicted zone temperatures this far (K) inside the comfort band,
+        a margin for the model's errors (0: the paper's).
     checkpoint : str or os.PathLike or None
         File the controller writes itself to (:meth:`save`) every ``checkpoint_every_days``
         days of steps, at the start of ``act`` — a step boundary, so :meth:`load` gives a
@@ -166,7 +173,8 @@ class MBRLController(BaseController):
                "gamma": 0.95, "default": "pid", "device": "auto", "threads": 2,
                "method": "incremental", "obs_range": None, "sampler": "uniform",
                "cem_iterations": 3, "elite_fraction": 0.1, "ensemble": 1,
-               "pessimism": "worst", "kappa": 1.0, "bootstrap": False, "checkpoint": None,
+               "pessimism": "worst", "kappa": 1.0, "bootstrap": False, "comfort_bonus": 1.0,
+               "band_margin": 0.0, "checkpoint": None,
                "checkpoint_every_days": 7}
 
     def __init__(self, **options):
@@ -504,7 +512,16 @@ class MBRLController(BaseController):
             self.trained = True
         if self.trained and self.planner is None:
             self.planner = ShootingMPC(self.net, self.spec, seed=self._seed,
-                                       threads=self.threads, **self._planner_options())
+                                       threads=self.threads, reward=self._reward(self.spec),
+                                       **self._planner_options())
+
+    def _reward(self, spec):
+        """The planner's reward on ``spec`` (``comfort_bonus``, ``band_margin`` applied)."""
+        try:
+            return RewardTerms.from_spec(spec, comfort_bonus=float(self.comfort_bonus),
+                                         band_margin=float(self.band_margin))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"controller {self.name!r}: {exc}") from None
 
     def _planner_options(self) -> dict:
         """ShootingMPC options of this controller (validated by building a throw-away
@@ -519,7 +536,8 @@ class MBRLController(BaseController):
             spec = DataCenterPlant.plant_spec
             probe = DynamicsModel(spec.n_obs + spec.n_act, spec.n_act, hidden=1, device="cpu")
             try:
-                ShootingMPC(probe, spec, seed=0, threads=None, **options)
+                ShootingMPC(probe, spec, seed=0, threads=None, reward=self._reward(spec),
+                            **options)
             except (TypeError, ValueError) as exc:
                 raise ValueError(f"controller {self.name!r}: {exc}") from None
             self._planner_checked = True

@@ -44,9 +44,18 @@ PESSIMISM = ("worst", "mean-std", "mean")
 class RewardTerms:
     """Indices and constants of the paper's reward on a plant's observation.
 
-    ``r = Σ_z exp(-λ1 (T_z - T_c)²) - λ2 Σ_z dist(T_z, [T_min, T_max]) - λP Σ P`` with λ1 = 0.5
-    (1/K²), λ2 = 0.1 (1/K), λP = 1e-5 (1/W); the temperatures are the spec's comfort-band
+    ``r = w Σ_z exp(-λ1 (T_z - T_c)²) - λ2 Σ_z dist(T_z, [T_min + m, T_max - m]) - λP Σ P``
+    with λ1 = 0.5 (1/K²), λ2 = 0.1 (1/K), λP = 1e-5 (1/W), the comfort bonus weight w = 1 and
+    the band margin m = 0 (the paper's reward); the temperatures are the spec's comfort-band
     observations, the powers its power observations (W).
+
+    Two documented departures, both options of :meth:`from_spec`:
+
+    - ``comfort_bonus`` w: the paper's Gaussian bonus peaks at the band's centre, so its
+      optimum holds the zones there whatever it costs; ``w = 0`` leaves energy against the
+      band — the economic objective of the linear MPC and the oracle;
+    - ``band_margin`` m (K): plan against a band tightened by m on both sides, a safety
+      margin for the learned model's errors (the violation counted for feasibility too).
     """
 
     temperatures: tuple
@@ -57,19 +66,41 @@ class RewardTerms:
     lambda_t: float = 0.5
     lambda_band: float = 0.1
     lambda_power: float = 1e-5
+    comfort_bonus: float = 1.0
 
     @classmethod
-    def from_spec(cls, spec: PlantSpec) -> "RewardTerms":
+    def from_spec(cls, spec: PlantSpec, comfort_bonus: float = 1.0,
+                  band_margin: float = 0.0) -> "RewardTerms":
+        """The reward of ``spec``'s plant.
+
+        Parameters
+        ----------
+        spec : PlantSpec
+        comfort_bonus : float
+            Weight w ≥ 0 of the Gaussian comfort bonus (1: the paper's).
+        band_margin : float
+            Margin m ≥ 0 (temperature unit) the planning band is tightened by on each side;
+            less than half the band's width.
+        """
+        if not (np.isfinite(comfort_bonus) and comfort_bonus >= 0):
+            raise ValueError(f"comfort_bonus must be a finite number >= 0, "
+                             f"got {comfort_bonus!r}")
         names = tuple(spec.comfort_band)
+        widths = [hi - lo for lo, hi in spec.comfort_band.values()]
+        if not (np.isfinite(band_margin) and 0 <= band_margin
+                and all(2 * band_margin < w for w in widths)):
+            raise ValueError(f"band_margin must be >= 0 and less than half the comfort band "
+                             f"({min(widths, default=0)}), got {band_margin!r}")
         if not names:
             raise ValueError(f"plant {spec.name!r} has no comfort band for the reward")
         if any(n not in spec.comfort_target for n in names):
             raise ValueError(f"plant {spec.name!r} needs a comfort target for every band")
         return cls(temperatures=tuple(spec.obs_index(n) for n in names),
                    targets=tuple(spec.comfort_target[n] for n in names),
-                   low=tuple(spec.comfort_band[n][0] for n in names),
-                   high=tuple(spec.comfort_band[n][1] for n in names),
-                   powers=tuple(spec.obs_index(n) for n in spec.power_observations))
+                   low=tuple(spec.comfort_band[n][0] + band_margin for n in names),
+                   high=tuple(spec.comfort_band[n][1] - band_margin for n in names),
+                   powers=tuple(spec.obs_index(n) for n in spec.power_observations),
+                   comfort_bonus=float(comfort_bonus))
 
     def evaluate(self, obs: torch.Tensor):
         """Reward and band violation (K) of observations ``obs`` (..., n_obs) in plant units."""
@@ -78,7 +109,7 @@ class RewardTerms:
         below = (obs.new_tensor(self.low) - t).clamp_min(0.0)
         above = (t - obs.new_tensor(self.high)).clamp_min(0.0)
         violation = (below + above).sum(-1)
-        reward = torch.exp(-self.lambda_t * (t - target) ** 2).sum(-1) \
+        reward = self.comfort_bonus * torch.exp(-self.lambda_t * (t - target) ** 2).sum(-1) \
             - self.lambda_band * violation
         if self.powers:
             reward = reward - self.lambda_power * obs[..., list(self.powers)].sum(-1)
@@ -177,6 +208,8 @@ class ShootingMPC:
         feasible only if every member keeps it in the band.
     kappa : float
         κ ≥ 0 of ``"mean-std"`` (1.0).
+    reward : RewardTerms, optional
+        The planning reward; default the paper's (:meth:`RewardTerms.from_spec`).
     """
 
     def __init__(self, model, spec: PlantSpec, horizon: int = 5, candidates: int = 8192,
@@ -184,7 +217,7 @@ class ShootingMPC:
                  action_columns="auto", threads: int | None = 2, seed: int | None = None,
                  sampler: str = "uniform", cem_iterations: int = 3, elite_fraction: float = 0.1,
                  cem_init_std: float = 1.0, cem_min_std: float = 0.05, warm_start: bool = True,
-                 pessimism: str = "worst", kappa: float = 1.0):
+                 pessimism: str = "worst", kappa: float = 1.0, reward: RewardTerms | None = None):
         if int(horizon) != horizon or horizon < 1:
             raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
         if int(candidates) != candidates or candidates < 1:
@@ -203,7 +236,9 @@ class ShootingMPC:
             action_columns = (slice(spec.n_obs, spec.n_obs + spec.n_act)
                               if n_state == spec.n_obs + spec.n_act else None)
         self.action_columns = action_columns
-        self.reward = RewardTerms.from_spec(spec)
+        if reward is not None and not isinstance(reward, RewardTerms):
+            raise TypeError(f"reward must be a RewardTerms or None, got {type(reward).__name__}")
+        self.reward = RewardTerms.from_spec(spec) if reward is None else reward
         if threads is not None:
             torch.set_num_threads(int(threads))
         self.device = getattr(model, "device", torch.device("cpu"))

@@ -6,8 +6,8 @@ the paper's size, K = 8192, H = 5, W = 20, hidden 32, for three rollouts of
 :meth:`controllers.neural.DynamicsModel.rollout`:
 
 - ``incremental`` (the default): exact; the LSTM runs over the shared history once per window
-  start (batch 1) and only the candidates' own steps are computed for all K — H(H+1)/2
-  candidate LSTM steps per decision instead of H·W;
+  start (one packed batch) and only the candidates' own steps are computed for all K —
+  H(H+1)/2 candidate LSTM steps per decision instead of H·W;
 - ``full``: every whole window recomputed for every candidate at every horizon step (the
   reference; the speed-up is measured against it in the same run);
 - ``stateful``: one LSTM step per horizon step, the state carried past the window start (H
@@ -15,8 +15,11 @@ the paper's size, K = 8192, H = 5, W = 20, hidden 32, for three rollouts of
 
 Achieved GFLOP/s counts the LSTM (gate matmuls + cell), attention and head FLOPs of each
 rollout and is set against a plain ``torch.mm`` of two 2048² float32 matrices on the same
-threads. The weights are random: the cost does not depend on them. Timings depend on what
-else the machine runs; the script prints the load average.
+threads. The weights are random: the cost does not depend on them. The rollout alone is also
+timed against the previous incremental implementation (kept below, :func:`legacy_rollout`),
+interleaved in the same run. Timings depend on what else the machine runs (with 2 threads on
+2 busy cores a single stalled thread can multiply a time); the script prints the load
+average at the start and the end.
 
 Usage::
 

@@ -8,9 +8,11 @@ state is the observation followed by the previous absolute action (5 + 4 = 9 val
 
 :meth:`DynamicsModel.rollout` predicts many action sequences from one shared history, either
 by recomputing every window (``method="full"``) or incrementally (``method="incremental"``):
-the LSTM runs over the shared history once per window start (batch 1) and only the
-candidates' own steps are computed for all candidates, with the attention softmax updated
-online. Both give the same numbers (to float32 rounding).
+the LSTM runs over the shared history once per window start (one packed batch of at most
+``H`` rows) and only the candidates' own steps are computed for all candidates, with the
+attention sums updated step by step. Both give the same numbers (to float32 rounding). The
+incremental path keeps its reordered weights per model (rebuilt when a parameter's version
+or storage, or the normaliser, changes) and its scratch buffers per thread.
 
 Torch stays inside :mod:`controllers.neural`; inputs and outputs of the public helpers are
 numpy arrays unless a method says otherwise.
@@ -319,10 +321,13 @@ class DynamicsModel(nn.Module):
             Current state ``s_t``.
         actions : Tensor, shape (K, H, n_action)
             Candidate absolute action sequences ``a_t … a_{t+H-1}``; ``H ≤ W``.
-        method : {"incremental", "full"}
+        method : {"incremental", "full", "stateful"}
             ``"full"`` runs the network on every whole window; ``"incremental"`` runs the LSTM
             over the history once per window start and only the candidates' own steps for all
-            candidates (same result, far less work).
+            candidates (same result, far less work); ``"stateful"`` carries one LSTM state
+            from the first window's start past later window starts (H candidate steps; an
+            approximation of the trained model). Both fast methods always use eval-mode
+            maths (no dropout).
         action_columns : slice, optional
             State columns that hold the previous action (``slice(5, 9)`` on the data
             center): they are set to the applied action instead of predicted.

@@ -302,3 +302,14 @@ def test_reward_terms_comfort_bonus_and_band_margin_by_hand():
     assert float(r) == pytest.approx(-0.1 * 0.7 - 1.05, abs=1e-5)
     with pytest.raises(ValueError, match="band_margin"):
         RewardTerms.from_spec(spec, band_margin=1.5)
+
+
+def test_rollouts_of_changing_sizes_reuse_scratch_buffers_correctly(rng):
+    # CEM rounds call the rollout with different K: each must see only its own candidates
+    model, s, a = _random_model(rng, hidden=16)
+    actions = torch.as_tensor(18 + 3 * rng.uniform(-1, 1, size=(48, 5, 4)), dtype=torch.float32)
+    first = _rollout_pair(model, s, a, actions)
+    for k, horizon in [(7, 5), (48, 3), (30, 5)]:
+        full, fast, dev = _rollout_pair(model, s, a, actions[:k, :horizon])
+        assert fast.shape == (k, horizon, 9) and dev < 1e-5
+    torch.testing.assert_close(_rollout_pair(model, s, a, actions)[1], first[1], rtol=0, atol=0)

@@ -44,22 +44,24 @@ __all__ = ["ROLLOUT_METHODS", "Normalizer", "WindowDataset", "DynamicsModel", "T
 
 
 def _workspace(device, **sizes) -> dict:
-    """Scratch tensors of the fast rollout, reused while the sizes stay the same.
+    """Scratch tensors of the fast rollout, reused from call to call.
 
-    Fresh buffers of tens of MB cost page faults on every call; one set is kept per thread
-    and device (only the last sizes), so concurrent rollouts in threads never share one.
+    Fresh buffers of tens of MB cost page faults on every call. One flat buffer per name is
+    kept per thread and device (so concurrent rollouts in threads never share one) and grown
+    when needed; smaller calls (CEM's rounds) take a leading part of it, shaped to size.
     """
-    slot = (threading.get_ident(), str(device))
-    cached = _WORKSPACES.get(slot)
-    if cached is not None and cached[0] == sizes:
-        return cached[1]
     K, H, nw, nh = sizes["K"], sizes["H"], sizes["nw"], sizes["nh"]
     shapes = {"hx": (nh + sizes["n_in"] + 1, nw, K), "a_fm": (H, sizes["n_a"], K),
               "a_norm": (H, sizes["n_a"], K), "s": (H, sizes["n_s"], K),
               "g": (4 * nh * nw * K,), "t": (nh * nw * K,), "c": (nh, nw, K),
               "S": (nh, H, K), "z": (H, K), "m": (H, K)}
-    buffers = {k: torch.empty(v, device=device) for k, v in shapes.items()}
-    _WORKSPACES[slot] = (sizes, buffers)
+    flat = _WORKSPACES.setdefault((threading.get_ident(), str(device)), {})
+    buffers = {}
+    for name, shape in shapes.items():
+        numel = int(np.prod(shape))
+        if name not in flat or flat[name].numel() < numel:
+            flat[name] = torch.empty(numel, device=device)
+        buffers[name] = flat[name][:numel].view(shape)
     return buffers
 
 

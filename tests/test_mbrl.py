@@ -24,8 +24,8 @@ def _applied(result):
 def runs():
     ctrl = MBRLController(**SMALL)
     learned = toolkit.rollout("datacenter", ctrl, SCENARIO)
-    pid = toolkit.rollout("datacenter", "pid", SCENARIO)
-    return ctrl, learned, pid
+    default = toolkit.rollout("datacenter", "random", SCENARIO)
+    return ctrl, learned, default
 
 
 def test_options_are_validated():
@@ -34,13 +34,14 @@ def test_options_are_validated():
     for bad in (dict(init_steps=0), dict(epochs=1.5), dict(window=3, horizon=4),
                 dict(gamma=0.0), dict(gamma=1.5), dict(candidates=True),
                 dict(default="no-such-controller"), dict(default="mbrl"),
+                dict(fallback="mbrl"), dict(fallback="nope"),
                 dict(method="exact"), dict(dataset_days=-1)):
         with pytest.raises(ValueError):
             MBRLController(**bad)
     ctrl = MBRLController()
     assert (ctrl.init_steps, ctrl.dataset_days, ctrl.retrain_every_days, ctrl.epochs,
             ctrl.window, ctrl.horizon, ctrl.candidates, ctrl.hidden, ctrl.gamma,
-            ctrl.default) == (65 * 96, 120, 7, 30, 20, 5, 8192, 32, 0.95, "pid")
+            ctrl.default) == (65 * 96, 120, 7, 30, 20, 5, 8192, 32, 0.95, "random")
     assert ctrl.name == "mbrl" and ctrl.needs_model is False
 
 
@@ -89,17 +90,17 @@ def test_out_of_range_observation_is_a_fault():
         MBRLController(obs_range=([0.0], [1.0])).reset(SPEC, None, 0)
 
 
-def test_initial_phase_is_the_pid_then_the_planner(runs):
-    ctrl, learned, pid = runs
+def test_initial_phase_is_the_default_then_the_planner(runs):
+    ctrl, learned, default = runs
     n0 = SMALL["init_steps"]
-    np.testing.assert_array_equal(_applied(learned)[:n0], _applied(pid)[:n0])
+    np.testing.assert_array_equal(_applied(learned)[:n0], _applied(default)[:n0])
     # trained at 2 days, then after every further day (3 and 4)
     assert ctrl.trainings == 3 and ctrl.training_failures == 0
     assert all(r.epochs == SMALL["epochs"] and not r.diverged for r in ctrl.reports)
     assert [e["phase"] for e in ctrl.log[:n0]] == ["initial"] * n0
     assert {e["phase"] for e in ctrl.log[n0:]} == {"mpc"}
     after = _applied(learned)[n0:]
-    assert not np.allclose(after, _applied(pid)[n0:])       # the planner, not the PID
+    assert not np.allclose(after, _applied(default)[n0:])   # the planner, not the explorer
     assert learned.train_env_steps == ctrl.train_env_steps == len(learned.trajectory) == 384
     assert ctrl.dataset_steps() == 3 * 96                   # FIFO: the last three days
 
@@ -195,7 +196,7 @@ def test_diverged_training_is_counted_and_the_default_keeps_acting(monkeypatch):
     monkeypatch.setattr(mbrl_module, "train", diverging)
     ctrl = MBRLController(**SMALL)
     result = toolkit.rollout("datacenter", ctrl, toolkit.Scenario(city="SF", days=3))
-    pid = toolkit.rollout("datacenter", "pid", toolkit.Scenario(city="SF", days=3))
+    pid = toolkit.rollout("datacenter", "random", toolkit.Scenario(city="SF", days=3))
     assert ctrl.training_failures == ctrl.trainings == 2 and not ctrl.trained
     # no good weights ever: the default controller acted throughout
     np.testing.assert_array_equal(_applied(result), _applied(pid))

@@ -77,9 +77,9 @@ def test_nan_loss_keeps_last_good_weights(rng):
         torch.testing.assert_close(v, good[k], rtol=0, atol=0)
 
 
-def _random_model(rng, hidden=32):
+def _random_model(rng, hidden=32, readout="attention"):
     torch.manual_seed(1)
-    model = DynamicsModel(9, 4, hidden=hidden, device="cpu")
+    model = DynamicsModel(9, 4, hidden=hidden, device="cpu", readout=readout)
     s = rng.normal(size=(300, 9)) * [5, 2, 2, 1e4, 2e3, 3, 3, 2, 2] + [15, 23, 23, 1e5, 5e3,
                                                                         18, 18, 6, 6]
     a = rng.normal(size=(299, 4))
@@ -89,8 +89,9 @@ def _random_model(rng, hidden=32):
 
 @pytest.mark.parametrize("horizon", [1, 5, 20])
 @pytest.mark.parametrize("columns", [None, slice(5, 9)])
-def test_incremental_rollout_equals_full_window(rng, horizon, columns):
-    model, s, a = _random_model(rng)
+@pytest.mark.parametrize("readout", ["attention", "attention+last"])
+def test_incremental_rollout_equals_full_window(rng, horizon, columns, readout):
+    model, s, a = _random_model(rng, readout=readout)
     actions = torch.as_tensor(18 + 3 * rng.uniform(-1, 1, size=(64, horizon, 4)),
                               dtype=torch.float32)
     full = model.rollout(s[:19], a[:19], s[19], actions, method="full", action_columns=columns)
@@ -313,3 +314,25 @@ def test_rollouts_of_changing_sizes_reuse_scratch_buffers_correctly(rng):
         full, fast, dev = _rollout_pair(model, s, a, actions[:k, :horizon])
         assert fast.shape == (k, horizon, 9) and dev < 1e-5
     torch.testing.assert_close(_rollout_pair(model, s, a, actions)[1], first[1], rtol=0, atol=0)
+
+
+def test_readout_joins_the_last_hidden_state():
+    torch.manual_seed(0)
+    paper = DynamicsModel(9, 4, hidden=8, device="cpu", dropout=0.0)
+    joined = DynamicsModel(9, 4, hidden=8, device="cpu", dropout=0.0, readout="attention+last")
+    assert joined.head.in_features == 16 and paper.head.in_features == 8
+    joined.lstm.load_state_dict(paper.lstm.state_dict())
+    joined.attention.load_state_dict(paper.attention.state_dict())
+    with torch.no_grad():       # zero weights on the last state: the paper's network again
+        joined.head.weight[:, :8] = paper.head.weight
+        joined.head.weight[:, 8:] = 0.0
+        joined.head.bias[:] = paper.head.bias
+    x = torch.randn(5, 6, 13)
+    torch.testing.assert_close(joined.eval()(x), paper.eval()(x))
+    with torch.no_grad():
+        joined.head.weight[:, 8:] = 1.0
+    h, _ = joined.lstm(x)
+    extra = torch.tanh(h[:, -1]).sum(-1, keepdim=True)
+    torch.testing.assert_close(joined(x), paper(x) + extra)
+    with pytest.raises(ValueError, match="readout"):
+        DynamicsModel(9, 4, readout="last")

@@ -274,8 +274,9 @@ class DAggerController(MBRLController):
         self.label_every = _positive_int(self.label_every, "label_every", owner)
         self.policy_epochs = _positive_int(self.policy_epochs, "policy_epochs", owner)
         self.policy_hidden = _positive_int(self.policy_hidden, "policy_hidden", owner)
-        if self.default == "mbrl-dagger":
-            raise ValueError(f"controller {owner!r}: default cannot be a learning controller")
+        if "mbrl-dagger" in (self.default, self.fallback):
+            raise ValueError(f"controller {owner!r}: default and fallback cannot be a "
+                             f"learning controller")
         self.policy_trained = False
         self.policy_trainings = self.policy_failures = 0
         self.policy_reports: list = []

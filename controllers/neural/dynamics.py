@@ -31,6 +31,8 @@ from torch import nn
 #: ``DynamicsModel.rollout`` methods: exact full-window recomputation, its exact incremental
 #: equivalent, and the cheaper stateful approximation (see :meth:`DynamicsModel.rollout`).
 ROLLOUT_METHODS = ("incremental", "full", "stateful")
+#: Readouts of :class:`DynamicsModel`: the paper's, and the paper's joined with the last state.
+READOUTS = ("attention", "attention+last")
 
 _NORM_FIELDS = ("state_mean", "state_std", "action_mean", "action_std", "delta_mean",
                 "delta_std")
@@ -242,6 +244,13 @@ class DynamicsModel(nn.Module):
         Dropout after the attention's ``tanh`` (paper: 0.1).
     device : str, optional
         ``"auto"`` (CUDA when available, else CPU), ``"cpu"`` or ``"cuda"``.
+    readout : {"attention", "attention+last"}
+        What the output layer sees: the paper's attention-weighted sum of the hidden states
+        alone, or that sum joined with the last hidden state. The softmax average dilutes
+        the newest step — the only one that carries the action being scored — over the
+        whole window; with random-action data the paper's readout stayed at the variance of
+        the targets (validation MSE ≈ 0.97 in normalised units after 150 epochs, W = 20,
+        65 days) where the joined readout reached 0.35.
 
     Attributes
     ----------
@@ -252,13 +261,17 @@ class DynamicsModel(nn.Module):
     """
 
     def __init__(self, n_state: int, n_action: int, hidden: int = 32, dropout: float = 0.1,
-                 device: str = "auto"):
+                 device: str = "auto", readout: str = "attention"):
         super().__init__()
+        if readout not in READOUTS:
+            raise ValueError(f"readout must be one of {READOUTS}, got {readout!r}")
         self.n_state, self.n_action, self.hidden = int(n_state), int(n_action), int(hidden)
+        self.readout = readout
         self.lstm = nn.LSTM(self.n_state + self.n_action, self.hidden, batch_first=True)
         self.attention = nn.Linear(self.hidden, 1, bias=False)
         self.dropout = nn.Dropout(float(dropout))
-        self.head = nn.Linear(self.hidden, self.n_state)
+        width = self.hidden * (2 if readout == "attention+last" else 1)
+        self.head = nn.Linear(width, self.n_state)
         self.normalizer: Normalizer | None = None
         self.optimizer = None
         self.device = resolve_device(device)
@@ -268,7 +281,10 @@ class DynamicsModel(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Normalised state change for normalised input windows ``x`` (batch, W, n_in)."""
         h, _ = self.lstm(x)
-        return self._head(self._attend(h))
+        context = self._attend(h)
+        if self.readout == "attention+last":
+            context = torch.cat([context, h[:, -1]], dim=-1)
+        return self._head(context)
 
     def _attend(self, h):
         weights = torch.softmax(self.attention(torch.tanh(h)).squeeze(-1), dim=-1)
@@ -572,7 +588,10 @@ class DynamicsModel(nn.Module):
             # window i is complete: its prediction is the next step's state
             ctx = torch.mul(S[:, i], z[i].reciprocal()).tanh_()
             # s' = (s + Δ·σ_Δ) + μ_Δ in the reference's order: no drift of one ulp per step
-            delta = torch.addmm(wt["b_head"], wt["w_head"], ctx)
+            delta = torch.addmm(wt["b_head"], wt["w_head"][:, :nh], ctx)
+            if self.readout == "attention+last":
+                # window i's newest hidden state, tanh'd above for its attention score
+                delta.addmm_(wt["w_head"][:, nh:], th[:, 0])
             s = torch.addcmul(s, delta, wt["delta_std"], out=s_buf[i]).add_(wt["delta_mean"])
             if action_columns is not None:
                 s[action_columns] = a_fm[i]

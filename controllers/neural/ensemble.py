@@ -54,6 +54,8 @@ class DynamicsEnsemble(nn.Module):
     bootstrap : bool
         Default of :meth:`train_members`: train each member on a resample with replacement of
         the windows (as many as there are) instead of all of them.
+    readout : {"attention", "attention+last"}
+        The members' readout (see :class:`~controllers.neural.dynamics.DynamicsModel`).
 
     Attributes
     ----------
@@ -62,7 +64,7 @@ class DynamicsEnsemble(nn.Module):
 
     def __init__(self, n_state: int, n_action: int, members: int = 5, hidden: int = 32,
                  dropout: float = 0.1, device: str = "auto", seed: int | None = 0,
-                 bootstrap: bool = False):
+                 bootstrap: bool = False, readout: str = "attention"):
         super().__init__()
         if int(members) != members or members < 1:
             raise ValueError(f"members must be a positive integer, got {members!r}")
@@ -76,7 +78,7 @@ class DynamicsEnsemble(nn.Module):
             with torch.random.fork_rng(devices=self._rng_devices()):
                 torch.manual_seed(s)
                 built.append(DynamicsModel(n_state, n_action, hidden=hidden, dropout=dropout,
-                                           device=str(self._device)))
+                                           device=str(self._device), readout=readout))
         self.members = nn.ModuleList(built)
         self._trainings = 0
 

@@ -96,11 +96,23 @@ class MBRLController(BaseController):
         K: sampled sequences per decision (8192).
     hidden : int
         LSTM hidden size (32).
+    readout : {"attention+last", "attention"}
+        The dynamics model's readout (:class:`~controllers.neural.dynamics.DynamicsModel`):
+        the attention sum joined with the last hidden state (default), or the paper's
+        attention sum alone, which does not learn from exploratory data at the paper's
+        training budget (see the README's measurements).
     gamma : float
         Discount of the planned return, in (0, 1] (0.95).
     default : str
-        Registered controller that acts during the initial phase (built with
-        :func:`controllers.make`; ``"pid"``).
+        Registered controller that acts during the initial phase and collects the first data
+        (built with :func:`controllers.make`). ``"random"`` (default): a random walk in the
+        safety-aware action space, the paper's random action sequences. The paper's wording,
+        the building's own controller (``"pid"``), gives data in which the flows never move,
+        and the planner then exploits what the model never saw (README, *Measured*).
+    fallback : str
+        Registered controller that acts while the planner has no clean history after a sensor
+        fault (``"pid"``); it sees every clean step, so it is warm when needed. When it equals
+        ``default`` one controller does both.
     device : str
         ``"auto"`` (CUDA when available, else CPU), ``"cpu"`` or ``"cuda"``.
     threads : int or None
@@ -170,7 +182,9 @@ class MBRLController(BaseController):
     _warm_start = True           # CEM warm start from the last plan (DAgger labels: False)
     OPTIONS = {"init_steps": 65 * 96, "dataset_days": 120, "retrain_every_days": 7,
                "epochs": 30, "window": 20, "horizon": 5, "candidates": 8192, "hidden": 32,
-               "gamma": 0.95, "default": "pid", "device": "auto", "threads": 2,
+               "readout": "attention+last",
+               "gamma": 0.95, "default": "random", "fallback": "pid", "device": "auto",
+               "threads": 2,
                "method": "incremental", "obs_range": None, "sampler": "uniform",
                "cem_iterations": 3, "elite_fraction": 0.1, "ensemble": 1,
                "pessimism": "worst", "kappa": 1.0, "bootstrap": False, "comfort_bonus": 1.0,
@@ -189,6 +203,10 @@ class MBRLController(BaseController):
         self.horizon = _positive_int(self.horizon, "horizon", owner)
         self.candidates = _positive_int(self.candidates, "candidates", owner)
         self.hidden = _positive_int(self.hidden, "hidden", owner)
+        from .dynamics import READOUTS
+        if self.readout not in READOUTS:
+            raise ValueError(f"controller {owner!r}: readout must be one of {READOUTS}, "
+                             f"got {self.readout!r}")
         if self.horizon > self.window:
             raise ValueError(f"controller {owner!r}: horizon ({self.horizon}) must not exceed "
                              f"window ({self.window})")
@@ -203,11 +221,14 @@ class MBRLController(BaseController):
             raise ValueError(f"controller {owner!r}: method must be 'incremental', 'full' or "
                              f"'stateful', got {self.method!r}")
         import controllers
-        if not isinstance(self.default, str) or self.default not in controllers.names():
-            raise ValueError(f"controller {owner!r}: default must be a registered controller "
-                             f"name, one of {controllers.names()}, got {self.default!r}")
-        if self.default == "mbrl" or controllers.controller_class(self.default) is type(self):
-            raise ValueError(f"controller {owner!r}: default cannot be the mbrl controller")
+        for what in ("default", "fallback"):
+            value = getattr(self, what)
+            if not isinstance(value, str) or value not in controllers.names():
+                raise ValueError(f"controller {owner!r}: {what} must be a registered "
+                                 f"controller name, one of {controllers.names()}, "
+                                 f"got {value!r}")
+            if value == "mbrl" or controllers.controller_class(value) is type(self):
+                raise ValueError(f"controller {owner!r}: {what} cannot be the mbrl controller")
         try:
             self._device = resolve_device(self.device)
         except (TypeError, ValueError, RuntimeError) as exc:
@@ -315,10 +336,15 @@ class MBRLController(BaseController):
         self.steps_per_day = int(round(steps_per_day))
         self._seed = int(self.rng.integers(2**31 - 1)) if seed is None else int(seed)
         self._default = controllers.make(self.default)
-        if getattr(self._default, "needs_model", True) and model is None:
-            raise ValueError(f"controller {self.name!r}: default controller "
-                             f"{self.default!r} needs a plant model, which mbrl does not ask for")
+        self._fallback = (self._default if self.fallback == self.default
+                          else controllers.make(self.fallback))
+        for what, ctrl in (("default", self._default), ("fallback", self._fallback)):
+            if getattr(ctrl, "needs_model", True) and model is None:
+                raise ValueError(f"controller {self.name!r}: {what} controller {ctrl.name!r} "
+                                 f"needs a plant model, which mbrl does not ask for")
         self._default.reset(spec, model, self._seed)
+        if self._fallback is not self._default:
+            self._fallback.reset(spec, model, self._seed)
         n_obs, n_act = spec.n_obs, spec.n_act
         self._n_obs, self._n_act = n_obs, n_act
         if self.obs_range is not None and self._obs_low.shape != (n_obs,):
@@ -330,10 +356,11 @@ class MBRLController(BaseController):
             if self.ensemble > 1:
                 self.net = DynamicsEnsemble(n_obs + n_act, n_act, members=self.ensemble,
                                             hidden=self.hidden, device=str(self._device),
-                                            seed=self._seed, bootstrap=bool(self.bootstrap))
+                                            seed=self._seed, bootstrap=bool(self.bootstrap),
+                                            readout=self.readout)
             else:
                 self.net = DynamicsModel(n_obs + n_act, n_act, hidden=self.hidden,
-                                         device=str(self._device))
+                                         device=str(self._device), readout=self.readout)
         self.planner = None
         self.trained = False
         self.trainings = self.training_failures = self.sensor_faults = 0
@@ -374,16 +401,17 @@ class MBRLController(BaseController):
             entry["phase"] = "fault"
             action = prev.copy()
         else:
-            # The default controller sees every clean step, so it is warm as a fallback.
-            fallback = np.asarray(self._default.act(obs, info), dtype=float)
+            # The fallback sees every clean step, so it is warm when needed.
+            fallback = np.asarray(self._fallback.act(obs, info), dtype=float)
             history = self._clean_history()
             if not self.trained:
-                action = fallback
+                action = (fallback if self._fallback is self._default
+                          else np.asarray(self._default.act(obs, info), dtype=float))
             else:
                 lo = np.maximum(spec.low, prev - spec.max_change)
                 hi = np.minimum(spec.high, prev + spec.max_change)
                 if history is None:
-                    # the default may sit far from the planner's last action (PID's fixed
+                    # the fallback may sit far from the planner's last action (PID's fixed
                     # flows): move towards it within the rate limit
                     entry["phase"] = "recovering"
                     action = np.clip(fallback, lo, hi)

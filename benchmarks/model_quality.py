@@ -54,6 +54,9 @@ def main(argv=None) -> int:
     parser.add_argument("--threads", type=int, default=2, help="torch threads")
     parser.add_argument("--details", action="store_true", help="per-component breakdown")
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--readout", default="attention+last",
+                        choices=["attention+last", "attention"],
+                        help="the model's readout (attention: the paper's)")
     args = parser.parse_args(argv)
 
     import pandas as pd
@@ -70,13 +73,13 @@ def main(argv=None) -> int:
         batch=args.batch, lr=args.lr,
         train_start=args.train_start, test_start=args.test_start, stride=args.stride,
         rel_floor=args.rel_floor, floor=args.floor, norm=args.norm, device=args.device,
-        progress=not args.no_progress, details=True)
+        progress=not args.no_progress, details=True, readout=args.readout)
     wall = time.perf_counter() - t0
 
     print(f"\nmean {args.horizon}-step deviation d_H (%), plant {args.plant}, "
           f"{args.train_days} training days, {args.test_days} test days, {args.epochs} epochs, "
           f"hidden {args.hidden}, batch {args.batch}, lr {args.lr:g}, norm {args.norm}, "
-          f"rel_floor {args.rel_floor}, floor {args.floor}")
+          f"rel_floor {args.rel_floor}, floor {args.floor}, readout {args.readout}")
     with pd.option_context("display.float_format", "{:.2f}".format, "display.width", 160):
         print(table.to_string())
         if args.details:

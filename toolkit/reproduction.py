@@ -84,8 +84,9 @@ class ReproductionSize:
 
 
 _CITIES = ("SF", "Golden", "Chicago", "Sterling")
+# threads=1: the rollouts of a comparison may run side by side in worker processes
 _PAPER_MBRL = dict(epochs=30, window=20, horizon=5, candidates=8192, hidden=32,
-                   retrain_every_days=7, dataset_days=120)
+                   retrain_every_days=7, dataset_days=120, threads=1)
 
 #: The three sizes. ``full`` is the paper's; ``medium`` keeps the paper's model and planner
 #: and shortens the scored period and PPO's training; ``quick`` shrinks everything.
@@ -93,7 +94,7 @@ SIZES = {
     "quick": ReproductionSize(
         name="quick", cities=("SF",), init_days=3, days=2,
         mbrl=dict(epochs=2, window=5, horizon=3, candidates=128, hidden=8,
-                  retrain_every_days=1, dataset_days=4),
+                  retrain_every_days=1, dataset_days=4, threads=1),
         ppo_timesteps=2 * 96, ppo=dict(n_steps=96, batch_size=32, n_epochs=1),
         deviation=dict(windows=(3, 5), cities=("SF",), horizon=8, train_days=2, test_days=1,
                        epochs=2, hidden=8),

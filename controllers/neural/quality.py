@@ -307,7 +307,8 @@ def deviation_table(plant: str = "datacenter", windows=(5, 10, 15, 20),
                     test_start: int | None = None, stride: int = 1, rel_floor: float = 0.1,
                     floor=None,
                     norm: str = "mean", device: str = "auto", plant_options=None,
-                    progress: bool = True, details: bool = False):
+                    progress: bool = True, details: bool = False,
+                    readout: str = "attention+last"):
     """The paper's table of H-step deviations: window lengths × cities, mean ``d_H`` in %.
 
     Per city: a training run of ``train_days`` days from day ``train_start`` and a held-out
@@ -337,6 +338,9 @@ def deviation_table(plant: str = "datacenter", windows=(5, 10, 15, 20),
         Training epochs per model (paper: M = 30); 0 scores the untrained network.
     hidden : int
         LSTM hidden size (paper: 32).
+    readout : {"attention+last", "attention"}
+        The model's readout (:class:`~controllers.neural.dynamics.DynamicsModel`): the
+        toolkit's default, or the paper's attention sum alone.
     batch, lr : int, float
         Mini-batch size and Adam learning rate of :func:`~controllers.neural.dynamics.train`
         (paper: 128 and 1e-3). On random-action data the paper's 30 epochs of batch 128 are
@@ -473,7 +477,8 @@ def deviation_table(plant: str = "datacenter", windows=(5, 10, 15, 20),
                                      f"{W} steps; need more train_days")
                 with torch.random.fork_rng(devices=[]):
                     torch.manual_seed(seed)
-                    model = DynamicsModel(n_obs + n_act, n_act, hidden=hidden, device=device)
+                    model = DynamicsModel(n_obs + n_act, n_act, hidden=hidden, device=device,
+                                          readout=readout)
                     t0 = time.perf_counter()
                     report = train(model, dataset, epochs, batch=batch, lr=lr, seed=seed)
                     train_s = time.perf_counter() - t0

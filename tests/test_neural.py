@@ -336,3 +336,16 @@ def test_readout_joins_the_last_hidden_state():
     torch.testing.assert_close(joined(x), paper(x) + extra)
     with pytest.raises(ValueError, match="readout"):
         DynamicsModel(9, 4, readout="last")
+
+
+def test_reward_terms_on_scattered_columns_by_hand():
+    import torch
+    from controllers.neural.shooting import RewardTerms
+    terms = RewardTerms(temperatures=(2, 0), targets=(20.0, 21.0), low=(19.0, 20.0),
+                        high=(22.0, 23.0), powers=(3, 1))
+    obs = torch.tensor([[24.0, 1000.0, 18.0, 500.0]])
+    r, v = terms.evaluate(obs)
+    # T at column 2 is 18 (1 K below 19), at column 0 is 24 (1 K above 23)
+    assert float(v) == pytest.approx(2.0)
+    expected = np.exp(-0.5 * 4) + np.exp(-0.5 * 9) - 0.1 * 2.0 - 1e-5 * 1500.0
+    assert float(r) == pytest.approx(expected, rel=1e-6)

@@ -104,16 +104,25 @@ class RewardTerms:
 
     def evaluate(self, obs: torch.Tensor):
         """Reward and band violation (K) of observations ``obs`` (..., n_obs) in plant units."""
-        t = obs[..., list(self.temperatures)]
-        target = obs.new_tensor(self.targets)
-        below = (obs.new_tensor(self.low) - t).clamp_min(0.0)
-        above = (t - obs.new_tensor(self.high)).clamp_min(0.0)
-        violation = (below + above).sum(-1)
-        reward = self.comfort_bonus * torch.exp(-self.lambda_t * (t - target) ** 2).sum(-1) \
-            - self.lambda_band * violation
+        # In-place passes over column slices: the planner calls this on K·H rows every
+        # decision, and list indexing plus fresh temporaries cost three times as much.
+        t = _columns(obs, self.temperatures)
+        mid = obs.new_tensor([(lo + hi) / 2 for lo, hi in zip(self.low, self.high)])
+        half = obs.new_tensor([(hi - lo) / 2 for lo, hi in zip(self.low, self.high)])
+        violation = (t - mid).abs_().sub_(half).clamp_min_(0.0).sum(-1)   # distance outside
+        bonus = (t - obs.new_tensor(self.targets)).square_().mul_(-self.lambda_t).exp_()
+        reward = bonus.sum(-1).mul_(self.comfort_bonus).sub_(violation, alpha=self.lambda_band)
         if self.powers:
-            reward = reward - self.lambda_power * obs[..., list(self.powers)].sum(-1)
+            reward.sub_(_columns(obs, self.powers).sum(-1), alpha=self.lambda_power)
         return reward, violation
+
+
+def _columns(obs: torch.Tensor, index) -> torch.Tensor:
+    """``obs[..., index]``, as a view when the indices are consecutive."""
+    index = list(index)
+    if index == list(range(index[0], index[0] + len(index))):
+        return obs.narrow(-1, index[0], len(index))
+    return obs[..., index]
 
 
 @dataclass

@@ -8,7 +8,7 @@ T = 7) with one or two options changed, on the same scenario: 65 learning days, 
   exploration, uniform shooting, the paper's reward);
 - ``paper readout``: the paper's attention-only readout;
 - ``pid data``: initial data from PID, as the paper's text describes;
-- ``paper (pid data, paper readout)``: both;
+- ``paper (pid data + paper readout)``: both;
 - ``cem``: the cross-entropy method instead of uniform shooting (3 rounds, same K);
 - ``ensemble``: three models, the worst member's return and violation;
 - ``economic``: no comfort bonus (energy against the band, like the linear MPC and the
@@ -35,7 +35,7 @@ VARIANTS = {
     "mbrl": {},
     "paper readout": {"readout": "attention"},
     "pid data": {"default": "pid"},
-    "paper (pid data, paper readout)": {"default": "pid", "readout": "attention"},
+    "paper (pid data + paper readout)": {"default": "pid", "readout": "attention"},
     "cem": {"sampler": "cem"},
     "ensemble": {"ensemble": 3, "pessimism": "worst"},
     "economic": {"comfort_bonus": 0.0, "band_margin": 0.5},

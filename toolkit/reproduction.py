@@ -107,7 +107,7 @@ SIZES = {
                        test_days=14, epochs=30),
         study={"epochs": (30, 60, 90, 120), "horizon": (5, 10, 15, 20),
                "retrain_every_days": (3, 7, 10, 14)},
-        study_days=14),
+        study_days=7),
     "full": ReproductionSize(
         name="full", cities=_CITIES, init_days=65, days=365, mbrl=dict(_PAPER_MBRL),
         ppo_timesteps=7008 * 100, ppo=dict(n_steps=7008), oracle=True,

@@ -174,7 +174,8 @@ def _plant_name(plant) -> str:
 def _steps_of(plant, scenario: Scenario) -> int | None:
     if isinstance(plant, str):
         interval = plants.plant_class(plant).plant_spec.control_interval
-        return int(round(scenario.days * 86400.0 / interval))
+        # learning days are simulated too
+        return int(round((scenario.train_days + scenario.days) * 86400.0 / interval))
     return None
 
 

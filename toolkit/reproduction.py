@@ -23,7 +23,7 @@ Sizes (:data:`SIZES`): ``"quick"`` runs in about a minute (tests, the notebook's
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -319,8 +319,3 @@ def sample_efficiency(curves: pd.DataFrame, smooth: int = 3) -> dict:
     ok = out["ppo_steps"] and out["mbrl_steps"]
     out["ratio"] = out["ppo_steps"] / out["mbrl_steps"] if ok else None
     return out
-
-
-def with_sizes(size, **changes) -> ReproductionSize:
-    """A copy of a size with some fields changed (``dataclasses.replace``)."""
-    return replace(get_size(size), **changes)

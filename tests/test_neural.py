@@ -5,6 +5,7 @@ import torch
 
 from controllers.neural import (DynamicsModel, ShootingMPC, WindowDataset, make_states, train)
 from plants.datacenter import DataCenterPlant
+from toy_planning import BEST_Z, PREV, ToyModel
 
 SPEC = DataCenterPlant.plant_spec
 
@@ -106,50 +107,26 @@ def test_incremental_rollout_equals_full_window(rng, horizon, columns, readout):
         model.rollout(s[:19], a[:19], s[19], actions, method="fast")
 
 
-class _ToyModel:
-    """Zone temperature = supply set point + 2 K; HVAC power 1 kW per kg/s of flow."""
-
-    n_state = 9
-
-    def rollout(self, history_states, history_actions, state, actions, *, method,
-                action_columns):
-        K, H, _ = actions.shape
-        out = torch.zeros(K, H, 9)
-        out[..., 0] = 10.0
-        out[..., 1] = actions[..., 0] + 2.0
-        out[..., 2] = actions[..., 1] + 2.0
-        out[..., 3] = 1e5
-        out[..., 4] = 1e3 * (actions[..., 2] + actions[..., 3])
-        out[..., 5:] = actions
-        return out
-
-
 def _toy_mpc(**kw):
-    return ShootingMPC(_ToyModel(), SPEC, horizon=5, threads=None, **kw)
-
-
-# Best sequence from (19.5, 19.5, 4.5, 4.5): set points up 1 K per step to 21.5 (zones at the
-# 23.5 target), flows down to the 2.5 kg/s minimum.
-_BEST_Z = np.array([[1, 1, -1, -1]] * 2 + [[0, 0, -1, -1]] * 3, dtype=float)
-_PREV = np.array([19.5, 19.5, 4.5, 4.5])
+    return ShootingMPC(ToyModel(), SPEC, horizon=5, threads=None, **kw)
 
 
 def test_shooting_finds_known_optimum():
     mpc = _toy_mpc(candidates=4096, seed=3)
     z = mpc.sample().numpy()
-    z[1234] = _BEST_Z
-    plan = mpc.plan(np.zeros((19, 9)), np.zeros((19, 4)), np.zeros(9), _PREV, z=z)
+    z[1234] = BEST_Z
+    plan = mpc.plan(np.zeros((19, 9)), np.zeros((19, 4)), np.zeros(9), PREV, z=z)
     assert plan.index == 1234 and plan.feasible and plan.violation == 0
     np.testing.assert_allclose(plan.action, [20.5, 20.5, 3.5, 3.5])
     np.testing.assert_allclose(plan.sequence[:, 0], [20.5, 21.5, 21.5, 21.5, 21.5])
     np.testing.assert_allclose(plan.sequence[:, 2], [3.5, 2.5, 2.5, 2.5, 2.5])
     # from 18.5 °C no sequence keeps the band at the first step: the least violating wins
     low = mpc.plan(np.zeros((19, 9)), np.zeros((19, 4)), np.zeros(9),
-                   _PREV - [1, 1, 0, 0], z=z)
+                   PREV - [1, 1, 0, 0], z=z)
     assert not low.feasible and low.index == 1234 and low.violation == pytest.approx(1.0)
     # with fresh samples only, the choice is still close to the optimum's first step
     rough = _toy_mpc(candidates=8192, seed=4).plan(np.zeros((19, 9)), np.zeros((19, 4)),
-                                                    np.zeros(9), _PREV)
+                                                    np.zeros(9), PREV)
     assert rough.feasible and rough.action[0] > 20.0 and rough.action[2] < 4.0
 
 
@@ -157,7 +134,7 @@ def test_shooting_is_invariant_to_candidate_order():
     mpc = _toy_mpc(candidates=2048, seed=5)
     z = mpc.sample().numpy()
     z[7] = z[900]                        # an exact tie, broken by value not by position
-    args = (np.zeros((19, 9)), np.zeros((19, 4)), np.zeros(9), _PREV)
+    args = (np.zeros((19, 9)), np.zeros((19, 4)), np.zeros(9), PREV)
     first = mpc.plan(*args, z=z)
     perm = np.random.default_rng(0).permutation(len(z))
     again = mpc.plan(*args, z=z[perm])
@@ -187,7 +164,7 @@ def test_delta_and_clip_limits_hold_on_every_step():
     with pytest.raises(ValueError):
         mpc.plan(np.zeros((19, 9)), np.zeros((19, 4)), np.zeros(9), prev, z=z[:, :3])
     with pytest.raises(ValueError):
-        ShootingMPC(_ToyModel(), SPEC, horizon=0)
+        ShootingMPC(ToyModel(), SPEC, horizon=0)
 
 
 def _rollout_pair(model, s, a, actions, columns=slice(5, 9)):

@@ -6,13 +6,10 @@ import torch
 from controllers.neural import (DynamicsEnsemble, DynamicsModel, ShootingMPC, WindowDataset,
                                 combine_reports)
 from plants.datacenter import DataCenterPlant
+from toy_planning import BEST_Z, PREV, ToyModel, toy_predictions
 
 SPEC = DataCenterPlant.plant_spec
 HIST = (np.zeros((19, 9)), np.zeros((19, 4)), np.zeros(9))
-PREV = np.array([19.5, 19.5, 4.5, 4.5])
-# Known best from PREV on the toy model: set points +1 K twice (zones reach the 23.5 °C
-# target), flows down to the 2.5 kg/s minimum.
-BEST_Z = np.array([[1, 1, -1, -1]] * 2 + [[0, 0, -1, -1]] * 3, dtype=float)
 
 
 @pytest.fixture(autouse=True)
@@ -24,33 +21,6 @@ def _one_torch_thread():
     torch.set_num_threads(threads)
 
 
-def _toy(actions):
-    """Zone temperature = supply set point + 2 K; HVAC power 1 kW per kg/s of flow."""
-    K, H, _ = actions.shape
-    out = torch.zeros(K, H, 9)
-    out[..., 0] = 10.0
-    out[..., 1] = actions[..., 0] + 2.0
-    out[..., 2] = actions[..., 1] + 2.0
-    out[..., 3] = 1e5
-    out[..., 4] = 1e3 * (actions[..., 2] + actions[..., 3])
-    out[..., 5:] = actions
-    return out
-
-
-class _Toy:
-    """The toy model; records every candidate batch it is asked to roll out."""
-
-    n_state = 9
-
-    def __init__(self):
-        self.batches = []
-
-    def rollout(self, history_states, history_actions, state, actions, *, method,
-                action_columns):
-        self.batches.append(actions.clone())
-        return _toy(actions)
-
-
 class _SplitEnsemble:
     """Three toy members that agree except at low west flow (< 3 kg/s): there one member
     predicts the west zone 2 K warmer and one 2 K cooler, so their mean is the toy's."""
@@ -59,7 +29,7 @@ class _SplitEnsemble:
 
     def rollout(self, history_states, history_actions, state, actions, *, method,
                 action_columns):
-        base = _toy(actions)
+        base = toy_predictions(actions)
         low_flow = (actions[..., 2] < 3.0).float()
         warm, cool = base.clone(), base.clone()
         warm[..., 1] += 2.0 * low_flow
@@ -68,7 +38,7 @@ class _SplitEnsemble:
 
 
 def _mpc(model=None, **kw):
-    return ShootingMPC(_Toy() if model is None else model, SPEC, horizon=5, threads=None, **kw)
+    return ShootingMPC(ToyModel() if model is None else model, SPEC, horizon=5, threads=None, **kw)
 
 
 def _optimum_value():
@@ -89,7 +59,7 @@ def test_cem_beats_uniform_with_a_sixteenth_of_the_candidates():
 
 
 def test_cem_spends_exactly_k_candidates_and_respects_limits_on_every_step():
-    model = _Toy()
+    model = ToyModel()
     mpc = _mpc(model, candidates=1000, seed=6, sampler="cem", cem_iterations=3)
     prev = np.array([23.2, 13.9, 9.6, 2.6])               # near the bounds: the clip acts
     plan = mpc.plan(*HIST, prev)
@@ -119,7 +89,7 @@ def test_cem_is_deterministic_for_a_seed_and_warm_starts():
         assert x.index == y.index and x.value == y.value
     assert not np.array_equal(a[0].sequence, c[0].sequence)
     # warm start: the shifted previous plan is candidate 0 of the next decision's first round
-    model = _Toy()
+    model = ToyModel()
     mpc = _mpc(model, candidates=60, seed=1, sampler="cem")
     first = mpc.plan(*HIST, PREV)
     mpc.plan(*HIST, first.action)
@@ -138,7 +108,7 @@ def test_cem_is_deterministic_for_a_seed_and_warm_starts():
 def test_explicit_candidates_are_scored_in_one_pass_with_either_sampler():
     z = _mpc(candidates=256, seed=2).sample().numpy()
     z[17] = BEST_Z
-    cem_model = _Toy()
+    cem_model = ToyModel()
     one = _mpc(candidates=256, seed=2).plan(*HIST, PREV, z=z)
     two = _mpc(cem_model, candidates=256, seed=2, sampler="cem").plan(*HIST, PREV, z=z)
     assert len(cem_model.batches) == 1 and one.index == two.index == 17
@@ -154,7 +124,7 @@ def test_pessimistic_ensemble_avoids_a_sequence_one_member_expects_to_violate():
     mean = _mpc(_SplitEnsemble(), candidates=256, pessimism="mean").plan(*HIST, PREV, z=z)
     assert mean.index == 10 and mean.violation == 0  # the mean trajectory stays in the band
     assert mean.members.shape == (3, 5, 9)
-    np.testing.assert_allclose(mean.predicted, _toy(torch.as_tensor(mean.sequence[None],
+    np.testing.assert_allclose(mean.predicted, toy_predictions(torch.as_tensor(mean.sequence[None],
                                                                     dtype=torch.float32))[0])
     for how in ("worst", "mean-std"):
         plan = _mpc(_SplitEnsemble(), candidates=256, pessimism=how).plan(*HIST, PREV, z=z)

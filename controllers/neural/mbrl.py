@@ -335,6 +335,8 @@ class MBRLController(BaseController):
                              f"interval of {spec.control_interval} s, not a divisor of a day")
         self.steps_per_day = int(round(steps_per_day))
         self._seed = int(self.rng.integers(2**31 - 1)) if seed is None else int(seed)
+        # the band margin must fit this plant's band: fail now, not after init_steps
+        self._reward(spec)
         self._default = controllers.make(self.default)
         self._fallback = (self._default if self.fallback == self.default
                           else controllers.make(self.fallback))

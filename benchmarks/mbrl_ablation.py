@@ -30,6 +30,7 @@ import time                                           # noqa: E402
 from concurrent.futures import ProcessPoolExecutor    # noqa: E402
 
 import toolkit                                        # noqa: E402
+from toolkit.reproduction import add_saving           # noqa: E402
 
 VARIANTS = {
     "mbrl": {},
@@ -70,9 +71,7 @@ def main(argv=None) -> int:
     finally:
         if executor is not None:
             executor.shutdown()
-    table = results.table
-    rule = float(table.loc[table["controller"] == "rule-based", "daily_avg_power_kw"].iloc[0])
-    table["saving_vs_rule_based_pct"] = 100.0 * (1.0 - table["daily_avg_power_kw"] / rule)
+    table = add_saving(results.table)
     cols = ["controller", "daily_avg_power_kw", "saving_vs_rule_based_pct", "tvr",
             "comfort_violation_kh", "mean_reward", "decision_ms_mean", "wall_s"]
     print(table[cols].round(3).to_string(index=False))

@@ -62,3 +62,14 @@ def test_sample_efficiency_never_reached_and_bad_input():
         reproduction.sample_efficiency(_curves([1.0], [1.0]).query("controller == 'ppo'"))
     with pytest.raises(ValueError, match="smooth"):
         reproduction.sample_efficiency(_curves([1.0], [1.0]), smooth=0)
+
+
+def test_add_saving_by_hand():
+    table = pd.DataFrame({"plant": ["p"] * 4, "scenario": ["a", "a", "b", "b"],
+                          "controller": ["rule-based", "mbrl"] * 2,
+                          "daily_avg_power_kw": [100.0, 80.0, 50.0, 55.0]})
+    out = reproduction.add_saving(table)
+    assert out is table
+    assert list(table["saving_vs_rule_based_pct"]) == pytest.approx([0.0, 20.0, 0.0, -10.0])
+    with pytest.raises(ValueError, match="no 'pid' rows"):
+        reproduction.add_saving(table, reference="pid")

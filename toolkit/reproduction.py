@@ -32,6 +32,7 @@ from .compare import compare
 from .scenario import Scenario
 
 __all__ = ["ReproductionSize", "SIZES", "get_size", "paper_controllers", "main_comparison",
+           "add_saving",
            "deviation_table", "hyperparameter_study", "learning_curves", "sample_efficiency",
            "CLASSICAL"]
 
@@ -197,12 +198,29 @@ def main_comparison(size="quick", cities=None, controllers=None, executor=None,
     ctrls = paper_controllers(size) if controllers is None else controllers
     results = compare("datacenter", ctrls, [_scenario(size, c) for c in cities],
                       executor=executor, progress=progress)
-    table = results.table
-    if "rule-based" in set(table["controller"]):
-        base = table[table["controller"] == "rule-based"].set_index("scenario")
-        ref = table["scenario"].map(base["daily_avg_power_kw"])
-        table["saving_vs_rule_based_pct"] = 100.0 * (1.0 - table["daily_avg_power_kw"] / ref)
+    if "rule-based" in set(results.table["controller"]):
+        add_saving(results.table)
     return results
+
+
+def add_saving(table: pd.DataFrame, reference: str = "rule-based") -> pd.DataFrame:
+    """Add ``saving_vs_<reference>_pct``: daily average power below ``reference``'s in the
+    same plant and scenario, % (in place; returns ``table``).
+
+    Raises
+    ------
+    ValueError
+        If ``reference`` is not among the table's controllers.
+    """
+    rows = table[table["controller"] == reference]
+    if rows.empty:
+        raise ValueError(f"no {reference!r} rows in the table to compare with")
+    keys = ["plant", "scenario"] if "plant" in table else ["scenario"]
+    ref = table[keys].merge(rows[keys + ["daily_avg_power_kw"]], on=keys, how="left")
+    column = f"saving_vs_{reference.replace('-', '_')}_pct"
+    table[column] = 100.0 * (1.0 - table["daily_avg_power_kw"].to_numpy()
+                             / ref["daily_avg_power_kw"].to_numpy())
+    return table
 
 
 def deviation_table(size="quick", plant: str = "datacenter", progress: bool = True,

@@ -156,3 +156,25 @@ def test_plants_of_one_family_get_the_same_controller_defaults():
             ctrl.reset(spec, None, 0)
             actions.append(ctrl.act(obs, info))
         np.testing.assert_array_equal(actions[0], actions[1])
+
+
+def test_random_controller_walks_within_scale_hold_and_seed():
+    scenario = toolkit.Scenario(city="SF", days=1, seed=4)
+    spec = plants.make("datacenter").plant_spec
+    ctrl = controllers.make("random", hold=4, scale=0.5)
+    a = toolkit.rollout("datacenter", ctrl, scenario).trajectory[list(spec.action_names)]
+    steps = np.diff(a.to_numpy(), axis=0)
+    assert np.all(np.abs(steps) <= 0.5 * spec.max_change + 1e-12)
+    assert np.abs(steps).max() > 0.1                       # it does move
+    again = toolkit.rollout("datacenter", controllers.make("random", hold=4, scale=0.5),
+                            scenario).trajectory[list(spec.action_names)]
+    np.testing.assert_array_equal(a.to_numpy(), again.to_numpy())
+    # a draw is held for 4 steps (actions 0-3, 4-7, ...) unless a bound clips the walk
+    inside = (a.to_numpy()[1:] > spec.low) & (a.to_numpy()[1:] < spec.high)
+    for first in (0, 4, 8):
+        held = np.isclose(steps[first:first + 3], steps[first]) | ~inside[first:first + 3]
+        assert held.all()
+    assert not np.allclose(steps[2], steps[3])             # a new draw after the hold
+    for bad in (dict(hold=0), dict(scale=0.0), dict(scale=2.0)):
+        with pytest.raises(ValueError):
+            controllers.make("random", **bad)

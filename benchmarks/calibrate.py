@@ -84,7 +84,7 @@ def main(argv=None):
         provenance = {
             "date": datetime.date.today().isoformat(),
             "command": "python benchmarks/calibrate.py --write",
-            "reference": "datacenter-eplus (EnergyPlus 25.2, plants/eplus_building.py)",
+            "reference": "datacenter-eplus (EnergyPlus 25.2, plants/datacenter/simplified_building.py)",
             "fit_data": f"random safe actions, {args.fit_days} days from days 0 and 180, "
                         f"seed 1, cities {', '.join(CITIES)}",
             "multipliers_of_nominal": multipliers,

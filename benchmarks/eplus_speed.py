@@ -2,8 +2,8 @@
 
 Measured, each as the median of ``--repeats`` runs timed with ``time.perf_counter``:
 
-- *plain*: EnergyPlus alone on the building of :mod:`plants.eplus_building`, prepared as the
-  plant prepares it (:func:`plants.datacenter_eplus.prepare_model`: run period, no sizing
+- *plain*: EnergyPlus alone on the building of :mod:`plants.datacenter.simplified_building`, prepared as the
+  plant prepares it (:func:`plants.datacenter.eplus.prepare_model`: run period, no sizing
   periods, no output files), San Francisco weather, no callbacks and no requested variables.
   Timed: writing the model and the decompressed weather to a temporary folder, a new
   EnergyPlus state, ``run_energyplus``, deleting the state and the folder.
@@ -26,7 +26,7 @@ from repeat to repeat would be a leak of EnergyPlus states).
 
 When the target fails (or with ``--profile``) a diagnosis follows: the plain run's system
 timesteps per zone timestep (one counting callback); the plant's own callbacks run on one thread
-without the queues (private names of :mod:`plants.datacenter_eplus`), which splits the API's time
+without the queues (private names of :mod:`plants.datacenter.eplus`), which splits the API's time
 into EnergyPlus's extra work under the plant's actuation, the callbacks' Python, and the rest
 (``env.step``, the queues, waiting for the other thread); and cProfile of one API run on both
 threads.
@@ -54,8 +54,8 @@ from pathlib import Path
 import numpy as np
 
 import plants
-from plants.datacenter_eplus import prepare_model
-from plants.eplus_building import build_epjson
+from plants.datacenter.eplus import prepare_model
+from plants.datacenter.simplified_building import build_epjson
 
 TARGET_RATIO = 1.5
 RULE_BASED = np.array([16.0, 16.0, 7.0, 7.0])
@@ -180,9 +180,9 @@ def run_callbacks_inline(days: int) -> dict:
     CPU loading) and runs EnergyPlus on the calling thread with the action queue replaced by
     the constant rule-based action and the observation queue by a counter. What remains is
     EnergyPlus under the plant's actuation plus the callbacks' Python; the API run adds the
-    thread hand-offs and ``env.step``. Uses private names of plants.datacenter_eplus.
+    thread hand-offs and ``env.step``. Uses private names of plants.datacenter.eplus.
     """
-    from plants import datacenter_eplus as dce
+    from plants.datacenter import eplus as dce
 
     class ConstantAction:
         def get(self, timeout=None):
@@ -254,7 +254,7 @@ def profile_api(days: int, top: int = 20) -> None:
     import io
     import pstats
 
-    from plants import datacenter_eplus as dce
+    from plants.datacenter import eplus as dce
 
     worker = cProfile.Profile()
     original_run = dce._Simulation._run

@@ -18,9 +18,9 @@ __all__ = ["names", "make", "PlantSpec", "PlantModel", "Transition"]
 
 # name -> "module:class"; a new plant is one module plus one line here.
 _REGISTRY = {
-    "datacenter": "plants.datacenter:DataCenterPlant",
+    "datacenter": "plants.datacenter.embedded:DataCenterPlant",
     "single-zone": "plants.single_zone:SingleZonePlant",
-    "datacenter-eplus": "plants.datacenter_eplus:DataCenterEplusPlant",
+    "datacenter-eplus": "plants.datacenter.eplus:DataCenterEplusPlant",
 }
 
 

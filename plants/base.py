@@ -16,7 +16,7 @@ import numpy as np
 
 from .spec import PlantModel, PlantSpec
 
-__all__ = ["PlantEnv", "reject_unknown_options"]
+__all__ = ["PlantEnv", "StatePlant", "reject_unknown_options"]
 
 
 def reject_unknown_options(kind: str, options: dict, allowed) -> None:
@@ -30,9 +30,11 @@ def reject_unknown_options(kind: str, options: dict, allowed) -> None:
 class PlantEnv(gym.Env):
     """Base class of the toolkit's plants.
 
-    Subclasses set ``plant_spec``, ``state_names`` and ``disturbance_names`` and implement
-    :meth:`_draw_disturbances`, :meth:`_initial_state`, :meth:`_observe_initial`,
-    :meth:`_advance`, :meth:`stored_energy` and :meth:`model`.
+    Subclasses set ``plant_spec`` and ``disturbance_names`` and implement
+    :meth:`_draw_disturbances`, :meth:`_initial_state`, :meth:`_observe_initial` and
+    :meth:`_advance`. A simulator that keeps its state to itself (EnergyPlus) derives from
+    this class directly; one whose state and physics the toolkit owns derives from
+    :class:`StatePlant`, which adds the true state, the stored energy and the casadi model.
 
     Parameters
     ----------
@@ -46,10 +48,9 @@ class PlantEnv(gym.Env):
 
     metadata = {"render_modes": []}
     plant_spec: PlantSpec
-    state_names: tuple = ()
     disturbance_names: tuple = ()
-    #: False for simulators without a symbolic model (EnergyPlus): ``model()`` raises.
-    has_model: bool = True
+    #: True for plants with a symbolic model (:class:`StatePlant`).
+    has_model: bool = False
 
     def __init__(self, *, days: float, start_day: int, lookahead_steps: int):
         super().__init__()
@@ -88,9 +89,6 @@ class PlantEnv(gym.Env):
         """Observation at reset (before any step)."""
         raise NotImplementedError
 
-    def model(self, mismatch: float = 0.0, seed: int | None = None) -> PlantModel:
-        raise NotImplementedError
-
     # ----------------------------------------------------------------------- gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start an episode.
@@ -113,6 +111,9 @@ class PlantEnv(gym.Env):
             self._d = self._override(options["disturbance"], self._d, "disturbance")
         self._x = self._initial_state(self.np_random)
         if "state" in options:
+            if not self.has_model:
+                raise ValueError(f"{self.plant_spec.name} keeps its state to itself; the "
+                                 "reset option 'state' is not available")
             self._x = self._override(options["state"], self._x[None, :], "state")[0]
         self._last_action = np.array(self.plant_spec.nominal_action, dtype=float)
         obs = self._checked(self._observe_initial(), "reset")
@@ -149,11 +150,6 @@ class PlantEnv(gym.Env):
             raise ValueError(f"{self.plant_spec.name}: reset option {what!r} has non-finite "
                              "values")
         return arr
-
-    @property
-    def state(self) -> np.ndarray:
-        """The plant's true state (a copy); controllers must not read it."""
-        return np.array(self._x, dtype=float)
 
     def check_action(self, action) -> np.ndarray:
         """Return ``action`` as a float array, or raise naming what is wrong with it."""
@@ -204,3 +200,26 @@ class PlantEnv(gym.Env):
             raise FloatingPointError(f"{self.plant_spec.name}: non-finite observation {bad} at "
                                      f"{where}; state {self._x}")
         return obs
+
+
+class StatePlant(PlantEnv):
+    """A plant whose true state and physics the toolkit owns.
+
+    Subclasses also set ``state_names`` and implement :meth:`stored_energy` and :meth:`model`.
+    """
+
+    has_model = True
+    state_names: tuple = ()
+
+    @property
+    def state(self) -> np.ndarray:
+        """The plant's true state (a copy); controllers must not read it."""
+        return np.array(self._x, dtype=float)
+
+    def stored_energy(self) -> float:
+        """Heat stored in the plant relative to its reference, J (energy-balance tests)."""
+        raise NotImplementedError
+
+    def model(self, mismatch: float = 0.0, seed: int | None = None) -> PlantModel:
+        """The controller's casadi belief of the physics (see :class:`~plants.spec.PlantModel`)."""
+        raise NotImplementedError

@@ -60,7 +60,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .base import PlantEnv, reject_unknown_options
+from .base import StatePlant, reject_unknown_options
 from .spec import PlantModel, PlantSpec
 
 __all__ = ["SingleZonePlant", "NOMINAL_PARAMS", "UNCERTAIN_PARAMS", "NOMINAL_DISTURBANCE", "equilibrium"]
@@ -345,7 +345,7 @@ def _step_integrator(p, duration_h):
 
 # --------------------------------------------------------------------------- the plant
 
-class SingleZonePlant(PlantEnv):
+class SingleZonePlant(StatePlant):
     """Single-zone VAV air handler with a chilled-water coil, as a gymnasium environment.
 
     One step is 60 s. Observations are ``[T2 degF, T3 degF, W3 lb/lb, P_fan W, P_chw W]``: the

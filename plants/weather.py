@@ -230,14 +230,16 @@ class Weather:
 
     def sample(self, field: str, start_day: int, n_steps: int, interval_s: float,
                lookahead_steps: int = 0, repeat: bool = False) -> np.ndarray:
-        """Weather at the midpoint of each control interval of an episode.
+        """Weather of each control interval of an episode, as EnergyPlus sees it.
 
-        Interval ``k`` gets the value at ``t_k = start_day * 86400 + (k + 0.5) *
-        interval_s`` seconds after 1 January 00:00, linearly interpolated between the
-        hourly records (record ``i`` sits at ``(i + 1) * 3600`` s). Before the first
-        record (the first hour of the year) it interpolates between the last record and
-        the first, and look-ahead rows past the end of the file wrap around to its
-        beginning, as suits typical-year data.
+        Interval ``k`` gets the value EnergyPlus uses for its zone timestep: the hourly
+        records linearly interpolated at the *end* of the interval, ``t_k = start_day * 86400
+        + (k + 1) * interval_s`` seconds after 1 January 00:00 (record ``i`` sits at ``(i +
+        1) * 3600`` s). In the episode's first hour EnergyPlus interpolates from the start
+        day's own last record (its warm-up days repeat the start day), and so does this.
+        Intervals past the end of the file wrap around to its beginning, as suits
+        typical-year data. With this convention the embedded plant and EnergyPlus see the
+        same outdoor air to rounding (tested), so one weather source serves an episode.
 
         Parameters
         ----------
@@ -291,12 +293,14 @@ class Weather:
                 f"is longer than the weather data ({self.n_days} days) in {self.path}; "
                 f"repeat the typical year with repeat_weather=True")
         k = np.arange(n_steps + lookahead_steps, dtype=float)
-        hours = (start_day * 86400.0 + (k + 0.5) * interval_s) / 3600.0 - 1.0
-        i0 = np.floor(hours)
-        frac = hours - i0
+        hours = (start_day * 86400.0 + (k + 1.0) * interval_s) / 3600.0 - 1.0
+        i0 = np.floor(hours + 1e-9)         # an interval ending on the hour takes that record
+        frac = np.maximum(hours - i0, 0.0)
         i0 = i0.astype(np.int64)
         a = values[np.mod(i0, n)]
         b = values[np.mod(i0 + 1, n)]
+        first_hour = i0 < start_day * 24
+        a[first_hour] = values[(start_day * 24 + 23) % n]
         return a + frac * (b - a)
 
 

@@ -7,7 +7,7 @@ import pytest
 
 import plants
 import toolkit
-from plants.datacenter_eplus import EnergyPlusError
+from plants.datacenter.eplus import EnergyPlusError
 
 HOLD = np.array([16.0, 16.0, 7.0, 7.0])
 
@@ -86,7 +86,7 @@ def test_missing_weather_or_model_file_raises_clearly(tmp_path):
 
 
 def test_users_own_model_file_with_the_same_names_drives_the_same(tmp_path):
-    from plants.eplus_building import write_epjson
+    from plants.datacenter.simplified_building import write_epjson
     path = write_epjson(tmp_path / "my_datacenter.epJSON")
     own = run(plants.make("datacenter-eplus", model=str(path), days=1), HOLD)
     default = run(plants.make("datacenter-eplus", days=1), HOLD)

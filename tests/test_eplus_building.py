@@ -1,10 +1,10 @@
-"""The generated EnergyPlus model of the two-zone data center (plants.eplus_building)."""
+"""The generated EnergyPlus model of the two-zone data center (plants.datacenter.simplified_building)."""
 import json
 import typing
 
 import pytest
 
-from plants import eplus_building as eb
+from plants.datacenter import simplified_building as eb
 
 START_DAY = 200            # 20 July (non-leap calendar): a warm week, coils and chiller run
 RUN_DAYS = 2

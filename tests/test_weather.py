@@ -252,43 +252,48 @@ def test_subhourly_file_refused(tmp_path):
 
 def test_sample_at_exact_record_times_returns_records():
     w = load(city="Chicago")
-    # interval 7200 s: midpoints at 3600 + 7200 k s = the time of record 2k.
+    # interval 7200 s: interval k ends at 7200 (k + 1) s = the time of record 2k + 1.
     got = w.sample("dry_bulb", start_day=0, n_steps=100, interval_s=7200)
-    np.testing.assert_array_equal(got, w.dry_bulb[0:200:2])
+    np.testing.assert_array_equal(got, w.dry_bulb[1:201:2])
     got = w.sample("pressure", start_day=40, n_steps=12, interval_s=7200)
-    np.testing.assert_array_equal(got, w.pressure[40 * 24: 40 * 24 + 24: 2])
+    np.testing.assert_array_equal(got, w.pressure[40 * 24 + 1: 40 * 24 + 25: 2])
 
 
-def test_sample_midpoint_interpolation():
+def test_sample_interpolates_at_the_end_of_each_interval():
     w = load(city="SF")
     x = w.dry_bulb
-    # hourly intervals: midpoint (k + 0.5) h lies halfway between records k-1 and k.
+    # hourly intervals after the first: interval k ends on record k of the day.
     got = w.sample("dry_bulb", start_day=3, n_steps=24, interval_s=3600)
     i = 3 * 24 + np.arange(24)
-    np.testing.assert_allclose(got, 0.5 * (x[i - 1] + x[i]), rtol=0, atol=1e-12)
-    # 15-min intervals on day 10: interval 5 ends at 1.5 h, midpoint 1.375 h is 3/8 of
-    # the way from record 0 of that day (1 h) to record 1 (2 h).
+    np.testing.assert_allclose(got[1:], x[i[1:]], rtol=0, atol=1e-12)
+    # 15-min intervals on day 10: interval 5 ends at 1.5 h, halfway from record 0 of that
+    # day (1 h) to record 1 (2 h).
     got = w.sample("dew_point", start_day=10, n_steps=96, interval_s=900)
     d = w.dew_point
-    assert got[5] == pytest.approx(d[240] + 0.375 * (d[241] - d[240]), abs=1e-12)
+    assert got[5] == pytest.approx(d[240] + 0.5 * (d[241] - d[240]), abs=1e-12)
     assert got.shape == (96,)
 
 
-def test_sample_first_hour_wraps_to_last_record():
+def test_sample_first_hour_starts_from_the_start_days_last_record():
+    # EnergyPlus's rule: its warm-up days repeat the start day, so the hour before the
+    # episode's first record is that day's last one.
     w = load(city="Golden")
     x = w.dry_bulb
-    got = w.sample("dry_bulb", start_day=0, n_steps=4, interval_s=900)
-    # midpoints 450, 1350, 2250, 3150 s lie between the last record (t = 0 = 8760 h)
-    # and the first (t = 3600 s).
-    frac = np.array([450, 1350, 2250, 3150]) / 3600
-    np.testing.assert_allclose(got, x[-1] + frac * (x[0] - x[-1]), atol=1e-12)
+    for day in (0, 100):
+        got = w.sample("dry_bulb", start_day=day, n_steps=4, interval_s=900)
+        frac = np.array([900, 1800, 2700, 3600]) / 3600
+        last, first = x[day * 24 + 23], x[day * 24]
+        np.testing.assert_allclose(got, last + frac * (first - last), atol=1e-12)
 
 
 def test_sample_lookahead_wraps_to_start_of_file():
     w = load(city="Sterling")
     got = w.sample("dry_bulb", start_day=364, n_steps=96, interval_s=900, lookahead_steps=192)
     assert got.shape == (288,)
-    np.testing.assert_allclose(got[96:], w.sample("dry_bulb", 0, 192, 900), atol=1e-12)
+    # past the file's end the records continue from its beginning (no first-hour rule there)
+    np.testing.assert_allclose(got[100:], w.sample("dry_bulb", 0, 192, 900)[4:], atol=1e-12)
+    np.testing.assert_allclose(got[96:100], w.dry_bulb[-1] + np.arange(1, 5) / 4
+                               * (w.dry_bulb[0] - w.dry_bulb[-1]), atol=1e-12)
     np.testing.assert_allclose(got[:96], w.sample("dry_bulb", 364, 96, 900), atol=1e-12)
 
 
@@ -368,7 +373,7 @@ def test_weather_humidity_ratio_consistent():
     np.testing.assert_allclose(hr, humidity_ratio(w.dew_point, w.pressure))
     assert 0.0002 < hr.min() and hr.max() < 0.025
     got = w.sample("humidity_ratio", 0, 50, 7200)
-    np.testing.assert_array_equal(got, hr[0:100:2])
+    np.testing.assert_array_equal(got, hr[1:101:2])
 
 
 def test_weather_can_be_built_directly():
@@ -388,8 +393,9 @@ def test_sample_repeat_continues_from_the_start_of_the_file():
     w = load(city="SF")
     year = w.sample("dry_bulb", 0, 365 * 96, 900)
     long = w.sample("dry_bulb", 300, 130 * 96, 900, repeat=True)
-    np.testing.assert_array_equal(long[:65 * 96], year[300 * 96:])
-    np.testing.assert_array_equal(long[65 * 96:], year[:65 * 96])
+    # the same values past each episode's first hour (where each starts from its own day)
+    np.testing.assert_array_equal(long[4:65 * 96], year[300 * 96 + 4:])
+    np.testing.assert_array_equal(long[65 * 96 + 4:], year[4:65 * 96])
     with pytest.raises(ValueError, match="repeat must be True or False"):
         w.sample("dry_bulb", 0, 96, 900, repeat="yes")
 
@@ -400,7 +406,7 @@ def test_datacenter_runs_past_the_year_only_when_asked():
         plants.make("datacenter", city="SF", start_day=360, days=10)
     env = plants.make("datacenter", city="SF", start_day=360, days=10, repeat_weather=True)
     jan = plants.make("datacenter", city="SF", start_day=0, days=5)
-    np.testing.assert_array_equal(env.unwrapped._t_out[5 * 96:10 * 96],
-                                  jan.unwrapped._t_out[:5 * 96])
+    np.testing.assert_array_equal(env.unwrapped.scenario.t_out[5 * 96 + 4:10 * 96],
+                                  jan.unwrapped.scenario.t_out[4:5 * 96])
     with pytest.raises(ValueError, match="repeat_weather must be True or False"):
         plants.make("datacenter", city="SF", repeat_weather=1)

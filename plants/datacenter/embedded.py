@@ -1,0 +1,274 @@
+"""The two-zone data center of the paper as a fast physics model (the toolkit's default plant).
+
+It follows the EnergyPlus example ``2ZoneDataCenterHVAC_wEconomizer`` the paper used: two
+zones (West 232 m², East 259 m², 4.07 m high) full of air-cooled IT equipment whose CPU and
+fan power rise with the inlet air temperature; each zone has its own air loop (outdoor-air
+economizer, direct and indirect evaporative coolers, a DX coil in the West and a chilled-water
+coil on a chiller in the East, a variable-volume supply fan). The controller sets each loop's
+supply-air temperature set point and supply-fan mass flow every 15 minutes.
+
+Each zone is two thermal capacities (zone air and internal mass) coupled to the supply air, the
+IT heat, the envelope and each other. For a given action and disturbance the zone equations are
+affine in the state, so one control step is integrated *exactly* (matrix exponential of the 2×2
+system in closed form, with exact interval averages); the only nonlinearity, the supply air
+falling below its set point when even minimum-outdoor-air mixing is too cold, switches to
+one-minute sub-steps when it changes within a step. The equations live in :mod:`.physics`,
+evaluated on floats here and on casadi symbols by :meth:`DataCenterPlant.model`; the
+parameters in :mod:`.params`; what the EnergyPlus simulator shares with this one (spec,
+weather, loading, calendar, reward) in :mod:`.scenario`.
+"""
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from ..base import StatePlant, reject_unknown_options
+from ..spec import PlantModel
+from .params import DataCenterParams
+from .physics import (_affine_zone, _apply_step, _equilibrium, _step_operator,
+                      _supply_reaches_setpoint, _SymbolicOps, _zone_rhs, hvac_power, ite_power,
+                      minimum_outdoor_air_supply, supply_air_temperature, zone_derivatives,
+                      zone_heat_rates)
+from .scenario import DATACENTER_SPEC, SCENARIO_OPTIONS, DataCenterScenario
+
+__all__ = ["DataCenterPlant"]
+
+class DataCenterPlant(StatePlant):
+    """Two-zone data center of the paper, fast physics model (gymnasium ``Env``).
+
+    Observation (interval averages over each 15-minute step):
+    ``[T_out (°C), T_west (°C), T_east (°C), P_ite (W), P_hvac (W)]``.
+    Action (absolute): ``[TS_west (°C), TS_east (°C), F_west (kg/s), F_east (kg/s)]`` with the
+    paper's bounds 13.5–23.5 °C and 2.5–10 kg/s.
+    Reward (the paper's, FACTS.md §1): ``Σ_z exp(-0.5 (T_z - 23.5)²) - 0.1 Σ_z dist(T_z,
+    [22, 25]) - 1e-5 · (P_ite + P_hvac)``.
+
+    Parameters
+    ----------
+    city : str, optional
+        One of the bundled weather files: ``"SF"``, ``"Golden"``, ``"Chicago"``,
+        ``"Sterling"``. Default ``"SF"`` when ``weather`` is not given.
+    weather : str or path, optional
+        Any EnergyPlus ``.epw`` weather file, instead of ``city``.
+    days : float
+        Episode length in days (default 7).
+    start_day : int
+        Day of the year the episode starts (0 = 1 January).
+    load_noise : float
+        Relative standard deviation of the white noise on the CPU loading schedule (default
+        0.1), drawn per step from the reset seed; both zones share the schedule, as in the
+        EnergyPlus example.
+    params : DataCenterParams, optional
+        Physical parameters; default :meth:`DataCenterParams.calibrated` (nominal values
+        documented on :class:`DataCenterParams`, fitted to EnergyPlus where uncertain).
+    repeat_weather : bool
+        Let an episode run past the end of the weather file by repeating it from 1 January
+        (multi-year studies on typical-year data, e.g. 65 learning days plus a scored year).
+        Default False: a too-long episode raises.
+    """
+
+    plant_spec = DATACENTER_SPEC
+    disturbance_names = DataCenterScenario.disturbance_names
+    disturbance_units = DataCenterScenario.disturbance_units
+    state_names = ("T_air_west", "T_mass_west", "T_air_east", "T_mass_east")
+
+    _OPTIONS = SCENARIO_OPTIONS + ("params",)
+
+    def __init__(self, **options):
+        reject_unknown_options("datacenter", options, self._OPTIONS)
+        self.params = options.get("params") or DataCenterParams.calibrated()
+        if not isinstance(self.params, DataCenterParams):
+            raise TypeError("params must be a DataCenterParams")
+        super().__init__(days=options.get("days", 7.0), start_day=options.get("start_day", 0),
+                         lookahead_steps=96)
+        self.scenario = DataCenterScenario(
+            **{k: v for k, v in options.items() if k in SCENARIO_OPTIONS},
+            lookahead_steps=self.lookahead_steps)
+        self.weather = self.scenario.weather
+        self._operators = {}    # cached exact-step operators, keyed by (zone, flow, branch, dt)
+
+    def _draw_disturbances(self, rng):
+        return self.scenario.draw(rng)
+
+    def _initial_state(self, rng):
+        # The equilibrium of the nominal action under the first step's disturbances.
+        d = self._d[0]
+        u = self.plant_spec.nominal_action
+        x = []
+        for i, zone in enumerate(self.params.zones):
+            x += _equilibrium(self.params, zone, u[i], u[2 + i], d[0], d[2 + i])
+        return np.array(x)
+
+    def _observe_initial(self):
+        d = self._d[0]
+        u = self.plant_spec.nominal_action
+        return self._outputs(self._x, u, d)
+
+    def _outputs(self, x, u, d):
+        p = self.params
+        p_ite = p_hvac = 0.0
+        for i, zone in enumerate(p.zones):
+            t_air = x[2 * i]
+            ts = supply_air_temperature(p, u[i], u[2 + i], t_air, d[0])
+            t_in = (1 - p.recirculation_fraction) * ts + p.recirculation_fraction * t_air
+            p_ite += ite_power(p, zone, d[2 + i], t_in) + zone.lights_power
+            p_hvac += hvac_power(p, zone, u[i], u[2 + i], t_air, d[0], d[1])
+        return np.array([d[0], x[0], x[2], p_ite, p_hvac])
+
+    # ---------------------------------------------------------------------- physics
+    def _advance(self, action, d):
+        p = self.params
+        dt = self.plant_spec.control_interval
+        # Plain floats: scalar numpy indexing would dominate the step time.
+        t_out, t_dew, load_west, load_east = d.tolist()
+        loads = (load_west, load_east)
+        x = self._x.tolist()
+        action = action.tolist()
+        new_x = [0.0] * 4
+        avg_air = [0.0, 0.0]
+        p_ite = p_hvac = 0.0
+        totals = [0.0, 0.0, 0.0, 0.0]
+        for i, zone in enumerate(p.zones):
+            setpoint, flow, loading = action[i], action[2 + i], loads[i]
+            state = (x[2 * i], x[2 * i + 1])
+            end, avg, rates = self._zone_step(i, setpoint, flow, t_out, loading, state, dt)
+            new_x[2 * i], new_x[2 * i + 1] = end
+            avg_air[i] = avg[0]
+            totals = [t + r for t, r in zip(totals, rates)]
+            p_ite += rates[1] + rates[2]
+            p_hvac += hvac_power(p, zone, setpoint, flow, avg[0], t_out, t_dew)
+        flows_total = dict(zip(("supply_air", "ite", "lights", "envelope"), totals))
+        if not all(-60.0 < t < 120.0 for t in new_x):
+            raise FloatingPointError(
+                f"datacenter: zone temperatures {new_x} (°C) left the physical range at step "
+                f"{self._k} with action {action} and disturbance {d.tolist()}")
+        self._x = np.array(new_x)
+        obs = np.array([t_out, avg_air[0], avg_air[1], p_ite, p_hvac])
+        reward = self.scenario.reward(avg_air, p_ite + p_hvac)
+        return obs, reward, {"heat_flows": flows_total}
+
+    def _zone_step(self, i, setpoint, flow, t_out, loading, state, dt):
+        """Integrate zone ``i`` over ``dt`` s.
+
+        Returns the end state, the interval-average state and the interval-average heat rates
+        of :func:`zone_heat_rates`.
+        """
+        p = self.params
+        zone = p.zones[i]
+        reached = _supply_reaches_setpoint(p, setpoint, flow, state[0], t_out)
+        end, avg = self._exact(i, setpoint, flow, t_out, loading, reached, state, dt)
+        if _supply_reaches_setpoint(p, setpoint, flow, end[0], t_out) == reached:
+            return end, avg, self._average_rates(zone, setpoint, flow, t_out, loading, reached,
+                                                 avg)
+        # The supply branch switches within the step: resolve it with one-minute sub-steps.
+        n_sub = int(round(dt / 60.0))
+        sums = [0.0] * 7
+        for _ in range(n_sub):
+            sub_reached = _supply_reaches_setpoint(p, setpoint, flow, state[0], t_out)
+            state, sub_avg = self._exact(i, setpoint, flow, t_out, loading, sub_reached, state,
+                                         dt / n_sub)
+            rates = self._average_rates(zone, setpoint, flow, t_out, loading, sub_reached,
+                                        sub_avg)
+            sums = [s + v for s, v in zip(sums, (*sub_avg, *rates))]
+        means = [s / n_sub for s in sums]
+        return state, tuple(means[:2]), tuple(means[2:])
+
+    def _average_rates(self, zone, setpoint, flow, t_out, loading, reached, avg):
+        """Interval-average heat rates: affine in the state within a branch, so exact."""
+        p = self.params
+        t_supply = setpoint if reached else minimum_outdoor_air_supply(p, flow, avg[0], t_out)
+        return zone_heat_rates(p, zone, avg[0], avg[1], t_supply, flow, t_out, loading)
+
+    def _exact(self, i, setpoint, flow, t_out, loading, reached, state, dt):
+        """One exact step of zone ``i`` in a fixed supply branch; caches the step operator."""
+        p = self.params
+        zone = p.zones[i]
+        key = (i, flow, reached, dt)        # A depends on these only (see _affine_zone)
+        operator = self._operators.get(key)
+        if operator is None:
+            A, b = _affine_zone(p, zone, setpoint, flow, t_out, loading, reached)
+            if len(self._operators) > 4096:
+                self._operators.clear()
+            operator = self._operators[key] = _step_operator(A, dt)
+        else:
+            b = _zone_rhs(p, zone, 0.0, 0.0, setpoint, flow, t_out, loading, reached)
+        return _apply_step(operator, b, state)
+
+    def stored_energy(self) -> float:
+        """Heat stored in both zones' air and internal mass relative to 0 °C, J."""
+        p = self.params
+        e = 0.0
+        for i, zone in enumerate(p.zones):
+            e += p.air_capacity(zone) * self._x[2 * i] + zone.mass_capacity * self._x[2 * i + 1]
+        return float(e)
+
+    # --------------------------------------------------------------------------- model
+    def model(self, mismatch: float = 0.0, seed: int | None = None) -> PlantModel:
+        """Casadi model of this plant: ``dx/dt = f(x, u, d)`` in K/s, ``y = h(x, u, d)``.
+
+        Parameters
+        ----------
+        mismatch : float
+            Relative half-width of a uniform perturbation of each uncertain parameter
+            (:attr:`DataCenterParams.UNCERTAIN_SHARED`, :attr:`DataCenterParams.UNCERTAIN_ZONE`);
+            0 gives the plant's own parameters.
+        seed : int, optional
+            Seed of the perturbation.
+
+        Returns
+        -------
+        PlantModel
+            States ``[T_air_west, T_mass_west, T_air_east, T_mass_east]`` (°C), inputs as the
+            action, disturbances ``[T_out (°C), T_dew (°C), L_west (-), L_east (-)]``, outputs
+            as the observation; nominal point: 15 °C outdoors, CPU loading 0.8, 7 kg/s per
+            zone and the supply set point that holds 23.5 °C.
+        """
+        if not np.isfinite(mismatch) or mismatch < 0:
+            raise ValueError(f"mismatch must be a non-negative number, got {mismatch}")
+        p = self.params
+        if mismatch > 0:
+            p = p.perturbed(mismatch, np.random.default_rng(seed))
+        x = ca.SX.sym("x", 4)
+        u = ca.SX.sym("u", 4)
+        d = ca.SX.sym("d", 4)
+        ops = _SymbolicOps
+        dx, y_ite, y_hvac = [], 0, 0
+        for i, zone in enumerate(p.zones):
+            ts = supply_air_temperature(p, u[i], u[2 + i], x[2 * i], d[0], ops)
+            d_air, d_mass, flows = zone_derivatives(p, zone, x[2 * i], x[2 * i + 1], ts,
+                                                    u[2 + i], d[0], d[2 + i])
+            dx += [d_air, d_mass]
+            y_ite += flows["ite"] + zone.lights_power
+            y_hvac += hvac_power(p, zone, u[i], u[2 + i], x[2 * i], d[0], d[1], ops)
+        f = ca.Function("f", [x, u, d], [ca.vertcat(*dx)], ["x", "u", "d"], ["dx"])
+        h = ca.Function("h", [x, u, d], [ca.vertcat(d[0], x[0], x[2], y_ite, y_hvac)],
+                        ["x", "u", "d"], ["y"])
+        x0, u0, d0 = self._nominal_point(p)
+        return PlantModel(f=f, h=h, state_names=self.state_names,
+                          input_names=self.plant_spec.action_names,
+                          disturbance_names=self.disturbance_names,
+                          output_names=self.plant_spec.observation_names,
+                          state_units=("degC",) * 4, disturbance_units=self.disturbance_units,
+                          x0=x0, u0=u0, d0=d0, time_unit=1.0, params=p.flat(),
+                          measured_states=(0, 2))
+
+    def _nominal_point(self, p: DataCenterParams):
+        """Equilibrium at 15 °C outdoors, loading 0.8 and 7 kg/s, holding 23.5 °C.
+
+        The set point is found by bisection: the equilibrium zone temperature rises
+        monotonically with it.
+        """
+        d0 = np.array([15.0, 8.0, 0.8, 0.8])
+        flow, target = 7.0, 23.5
+        u0, x0 = np.zeros(4), np.zeros(4)
+        for i, zone in enumerate(p.zones):
+            lo, hi = 0.0, target
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                t_air, _ = _equilibrium(p, zone, mid, flow, d0[0], d0[2 + i])
+                lo, hi = (mid, hi) if t_air < target else (lo, mid)
+            u0[i], u0[2 + i] = 0.5 * (lo + hi), flow
+            x0[2 * i], x0[2 * i + 1] = _equilibrium(p, zone, u0[i], flow, d0[0], d0[2 + i])
+        return x0, u0, d0

@@ -1,0 +1,175 @@
+"""What both data-center simulators share: the interface, the calendar, the disturbances and
+the reward.
+
+The embedded physics model (:mod:`.embedded`) and EnergyPlus (:mod:`.eplus`) are two
+simulators of one building. Each holds a :class:`DataCenterScenario` (composition, not
+inheritance), so the two cannot disagree on what a controller sees: the same
+:data:`DATACENTER_SPEC`, the same weather samples, the same seeded CPU loading, the same
+calendar and the same reward.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import weather as weather_data
+from ..spec import PlantSpec
+from .physics import cpu_loading_schedule
+
+__all__ = ["DATACENTER_SPEC", "DISTURBANCE_NAMES", "DISTURBANCE_UNITS", "DataCenterScenario",
+           "Calendar", "SCENARIO_OPTIONS"]
+
+DATACENTER_SPEC = PlantSpec(
+    name="datacenter",
+    control_interval=900.0,
+    observation_names=("T_out", "T_west", "T_east", "P_ite", "P_hvac"),
+    observation_units=("degC", "degC", "degC", "W", "W"),
+    action_names=("TS_west", "TS_east", "F_west", "F_east"),
+    action_units=("degC", "degC", "kg/s", "kg/s"),
+    action_low=(13.5, 13.5, 2.5, 2.5),
+    action_high=(23.5, 23.5, 10.0, 10.0),
+    action_max_change=(1.0, 1.0, 1.0, 1.0),
+    comfort_band={"T_west": (22.0, 25.0), "T_east": (22.0, 25.0)},
+    comfort_target={"T_west": 23.5, "T_east": 23.5},
+    kpi_columns=("daily_avg_power_kw", "tvr", "energy_kwh", "hvac_energy_kwh",
+                 "comfort_violation_kh", "pue", "clipped_steps", "decision_ms_mean",
+                 "decision_ms_p95", "train_env_steps"),
+    power_observations=("P_ite", "P_hvac"),
+    reference_power="P_ite",
+    control_loops=(("T_west", "TS_west", 1), ("T_east", "TS_east", 1)),
+    description="two-zone data center (fast physics model of the EnergyPlus example)",
+)
+
+DISTURBANCE_NAMES = ("T_out", "T_dew", "L_west", "L_east")
+DISTURBANCE_UNITS = ("degC", "degC", "-", "-")
+
+#: Options of :class:`DataCenterScenario`, accepted by both simulators.
+SCENARIO_OPTIONS = ("city", "weather", "days", "start_day", "load_noise", "repeat_weather")
+
+_MONTH_DAYS = (31, 28, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31)
+
+
+@dataclass(frozen=True)
+class Calendar:
+    """The one calendar of an episode: 365-day years starting on 1 January of ``first_year``.
+
+    Typical-year weather has no 29 February, so the calendar skips leap years: simulated year
+    ``n`` (0, 1, ...) is the ``n``-th non-leap year from ``first_year`` on. The weather
+    sampler repeats the file every 365 days and EnergyPlus's run period uses these years, so
+    day ``k`` of an episode is the same date on both simulators, across 31 December too.
+
+    Attributes
+    ----------
+    first_year : int
+        A non-leap year whose 1 January is day 0 (2013: a Tuesday, like the example's 1991).
+    """
+
+    first_year: int = 2013
+
+    def __post_init__(self):
+        if _is_leap(self.first_year):
+            raise ValueError(f"Calendar.first_year must not be a leap year, got {self.first_year}")
+
+    def years(self, n: int) -> list[int]:
+        """The first ``n`` non-leap years from :attr:`first_year`."""
+        out, year = [], self.first_year
+        while len(out) < n:
+            if not _is_leap(year):
+                out.append(year)
+            year += 1
+        return out
+
+    def date(self, day: int) -> tuple[int, int, int]:
+        """``(year, month, day_of_month)`` of episode day ``day`` (0 = 1 January of year 0)."""
+        if int(day) != day or day < 0:
+            raise ValueError(f"day must be a non-negative integer, got {day!r}")
+        n_year, day_of_year = divmod(int(day), 365)
+        month = 0
+        while day_of_year >= _MONTH_DAYS[month]:
+            day_of_year -= _MONTH_DAYS[month]
+            month += 1
+        return self.years(n_year + 1)[-1], month + 1, day_of_year + 1
+
+    def spans_leap_day(self, first_day: int, last_day: int) -> bool:
+        """True when the years from ``first_day`` to ``last_day`` are not consecutive (a
+        leap year was skipped), which a single EnergyPlus run period cannot express."""
+        y0, y1 = self.date(first_day)[0], self.date(last_day)[0]
+        return y1 - y0 != last_day // 365 - first_day // 365
+
+
+def _is_leap(year: int) -> bool:
+    return year % 4 == 0 and (year % 100 != 0 or year % 400 == 0)
+
+
+class DataCenterScenario:
+    """Weather, CPU loading, calendar and reward of one data-center episode setup.
+
+    Parameters
+    ----------
+    city : str, optional
+        One of the bundled weather files (``"SF"``, ``"Golden"``, ``"Chicago"``,
+        ``"Sterling"``); default ``"SF"`` when ``weather`` is not given.
+    weather : str or path, optional
+        Any EnergyPlus ``.epw`` file, instead of ``city``.
+    days : float
+        Episode length, days (default 7).
+    start_day : int
+        Day of the year the episode starts at midnight (0 = 1 January).
+    load_noise : float
+        Relative standard deviation of the white noise on the CPU loading schedule (0.1),
+        drawn per step from the reset seed; both zones share the one schedule, as the
+        EnergyPlus example's two ITE objects do.
+    repeat_weather : bool
+        Let an episode run past the end of the weather file, repeating it every 365 days
+        (multi-year studies on typical-year data). Default False: a too-long episode raises.
+    lookahead_steps : int
+        Disturbance rows drawn past the episode for forecasts (96: one day).
+    """
+
+    spec = DATACENTER_SPEC
+    disturbance_names = DISTURBANCE_NAMES
+    disturbance_units = DISTURBANCE_UNITS
+    calendar = Calendar()
+
+    def __init__(self, *, city=None, weather=None, days=7.0, start_day=0, load_noise=0.1,
+                 repeat_weather=False, lookahead_steps=96):
+        if city is None and weather is None:
+            city = "SF"
+        self.weather = weather_data.load(city=city, weather=weather)
+        self.load_noise = float(load_noise)
+        if not np.isfinite(self.load_noise) or self.load_noise < 0:
+            raise ValueError(f"load_noise must be a non-negative number, got {load_noise!r}")
+        if not isinstance(repeat_weather, (bool, np.bool_)):
+            raise ValueError(f"repeat_weather must be True or False, got {repeat_weather!r}")
+        self.repeat_weather = bool(repeat_weather)
+        self.days = days
+        self.start_day = start_day
+        self.lookahead_steps = int(lookahead_steps)
+        self.steps_per_day = int(round(86400.0 / self.spec.control_interval))
+        self.n_steps = int(round(float(days) * self.steps_per_day))
+        dt = self.spec.control_interval
+        self.t_out = self.weather.sample("dry_bulb", start_day, self.n_steps, dt,
+                                         self.lookahead_steps, repeat=self.repeat_weather)
+        self.t_dew = self.weather.sample("dew_point", start_day, self.n_steps, dt,
+                                         self.lookahead_steps, repeat=self.repeat_weather)
+        n = self.n_steps + self.lookahead_steps
+        self.schedule = cpu_loading_schedule(((np.arange(n) + 0.5) * dt / 3600.0) % 24.0)
+
+    def draw(self, rng: np.random.Generator) -> np.ndarray:
+        """Disturbance table ``(n_steps + lookahead_steps, 4)``: ``T_out`` and ``T_dew`` (°C),
+        then the noisy CPU loading of West and East (-), one row per control step."""
+        noise = rng.standard_normal(len(self.schedule)) * self.load_noise
+        loading = np.clip(self.schedule * (1.0 + noise), 0.0, 1.5)
+        return np.column_stack([self.t_out, self.t_dew, loading, loading])
+
+    def reward(self, temps, total_power: float) -> float:
+        """The paper's reward (FACTS.md §1) for the zone temperatures (°C) and total power (W)."""
+        lo, hi = self.spec.comfort_band["T_west"]
+        target = self.spec.comfort_target["T_west"]
+        r = 0.0
+        for t in temps:
+            outside = lo - t if t < lo else (t - hi if t > hi else 0.0)
+            r += math.exp(-0.5 * (t - target) ** 2) - 0.1 * outside
+        return r - 1e-5 * total_power

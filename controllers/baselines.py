@@ -1,9 +1,13 @@
-"""Baselines that need no model: a fixed action and the EnergyPlus example's own rule.
+"""Baselines that need no model: a fixed action, the building's own control, a random walk.
 
-``rule-based`` is what the EnergyPlus example ``2ZoneDataCenterHVAC_wEconomizer`` does by
-itself in the paper's comparison: every loop holds a fixed supply-air set point and a fixed
-supply-fan flow, and the economizer, evaporative coolers and coil follow that set point. The
-toolkit's defaults for each plant are listed in :data:`RULE_BASED_DEFAULTS`.
+``rule-based`` is the paper's baseline: what the EnergyPlus example
+``2ZoneDataCenterHVAC_wEconomizer`` does by itself. On a plant with a built-in control
+(``plant.has_building_control``: both data-center simulators) the rollout lets the building
+run itself — on EnergyPlus nothing the example controls is actuated, and the embedded plant
+applies the same law (its single-zone cooling set-point manager and VAV boxes; see
+:class:`plants.datacenter.DataCenterPlant`). On other plants it holds a fixed action
+(:data:`RULE_BASED_DEFAULTS`). The fixed 16 °C / 7 kg/s rule of earlier versions is
+``controllers.make("constant", action=(16, 16, 7, 7))``.
 """
 from __future__ import annotations
 
@@ -15,10 +19,10 @@ from .base import BaseController
 __all__ = ["ConstantController", "RuleBasedController", "RandomController",
            "RULE_BASED_DEFAULTS"]
 
-#: Fixed actions of the rule-based controller per plant, in the plant's action units.
-#: Data center: supply air at 16 °C and 7 kg/s per zone (the paper's fixed flow): this holds the
-#: zones near the upper half of the 22–25 °C band at full IT load in San Francisco, and lets them
-#: cool below the band at night, as a fixed rule does. Other plants: their nominal action.
+#: Fixed actions of the rule-based controller on plants without a built-in control (or when
+#: the building's control is declined with ``building=False``), in the plant's action units.
+#: Data center: supply air at 16 °C and 7 kg/s per zone (the paper's fixed flow). Other
+#: plants: their nominal action.
 RULE_BASED_DEFAULTS = {
     "datacenter": (16.0, 16.0, 7.0, 7.0),
 }
@@ -47,15 +51,25 @@ class ConstantController(BaseController):
 
 
 class RuleBasedController(ConstantController):
-    """The EnergyPlus example's built-in control: fixed supply set points and flows.
+    """The building's own control where the plant has one, else a fixed action.
 
     Parameters
     ----------
     action : array_like, optional
-        Overrides the plant's entry in :data:`RULE_BASED_DEFAULTS`.
+        A fixed action instead (this also declines the building's control); default the
+        plant's entry in :data:`RULE_BASED_DEFAULTS` where there is no built-in control.
+    building : bool
+        Let a plant with a built-in control run on it (default True); :func:`toolkit.rollout`
+        reads :attr:`defers_to_building`.
     """
 
     name = "rule-based"
+    OPTIONS = {"action": None, "building": True}
+
+    @property
+    def defers_to_building(self) -> bool:
+        """True when the rollout should let the building run itself (no action given)."""
+        return bool(self.building) and self.action is None
 
     def reset(self, spec, model=None, seed=None):
         if self.action is None:

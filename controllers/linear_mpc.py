@@ -42,7 +42,8 @@ Defaults and why:
   deviation (data standard deviations for ARX) and by each input's range, so OSQP sees a
   well-conditioned problem; OSQP tolerances 1e-4 in those units, no polishing.
 
-Model sources (``model_source``):
+Model sources (``model_source``; the default ``"auto"`` linearises the plant's model where the
+plant has one and identifies an ARX model where it has none, as on ``datacenter-eplus``):
 
 - ``"linearization"`` (default): the plant's :class:`~plants.spec.PlantModel` with its
   unmeasured loads as constant states (:func:`~controllers.estimators.augment_with_loads`),
@@ -506,8 +507,9 @@ class LinearMPCController(BaseController):
     horizon : int, optional
         Prediction and control horizon, steps (default 24: 6 h on the data center, 24 min on
         the single zone).
-    model_source : {"linearization", "arx"}, optional
-        Where the prediction model comes from (module docstring).
+    model_source : {"auto", "linearization", "arx"}, optional
+        Where the prediction model comes from (module docstring); ``"auto"`` (default): the
+        linearisation when the plant gives a model, else ARX identified online.
     operating_point : "current", None, "nominal", mapping or tuple, optional
         Linearisation point: ``"current"`` (default; every step at the estimate, the previous
         action and the disturbance), the model's nominal point (None or ``"nominal"``), or
@@ -601,9 +603,11 @@ class LinearMPCController(BaseController):
     """
 
     name = "linear-mpc"
-    # The default source is the linearisation; an ARX instance sets False in __init__.
-    needs_model = True
-    OPTIONS = {"horizon": 24, "model_source": "linearization", "operating_point": "current",
+    # The default source ("auto") uses the plant's model where there is one and identifies an
+    # ARX model elsewhere, so it needs none; "linearization" sets True in __init__.
+    needs_model = False
+    uses_model = True
+    OPTIONS = {"horizon": 24, "model_source": "auto", "operating_point": "current",
                "estimator": "observer", "estimator_options": None,
                "identification_data": None, "arx_orders": (2, 3, 2), "arx_outputs": None,
                "arx_disturbances": None, "warmup_steps": None, "excitation": 0.25,
@@ -616,8 +620,8 @@ class LinearMPCController(BaseController):
 
     def __init__(self, **options):
         super().__init__(**options)
-        if self.model_source not in ("linearization", "arx"):
-            raise ValueError(f"controller {self.name!r}: model_source must be "
+        if self.model_source not in ("auto", "linearization", "arx"):
+            raise ValueError(f"controller {self.name!r}: model_source must be 'auto', "
                              f"'linearization' or 'arx', got {self.model_source!r}")
         if self.model_source == "arx" and ("estimator" in options or "operating_point"
                                            in options or "estimator_options" in options):
@@ -629,8 +633,10 @@ class LinearMPCController(BaseController):
         self.horizon = int(self.horizon)
         self._check_weights()
         self.forecast_steps = self.horizon
-        # Only the linearisation needs the plant's equations (EnergyPlus has none).
+        # Only the linearisation needs the plant's equations (EnergyPlus has none); "auto"
+        # takes them where the plant has them (uses_model) and identifies ARX elsewhere.
         self.needs_model = self.model_source == "linearization"
+        self.uses_model = self.model_source != "arx"
         self.fallbacks = 0
         self.last_status = None
         self.log = []
@@ -639,7 +645,10 @@ class LinearMPCController(BaseController):
     def reset(self, spec, model=None, seed=None):
         super().reset(spec, model, seed)
         self._input_scale = spec.high - spec.low
-        if self.model_source == "linearization":
+        self.source_kind = ("arx" if self.model_source == "arx"
+                            or (self.model_source == "auto" and model is None)
+                            else "linearization")
+        if self.source_kind == "linearization":
             self.source = _LinearizationSource(self, spec, model)
             self.controllability = self.source.controllability
         else:
@@ -788,7 +797,7 @@ class LinearMPCController(BaseController):
         """Scaled input bounds and reference (constants of the QP)."""
         u0, su = self.source.u0, self._input_scale
         # Input weights pull towards the model's nominal input (ARX: the data's mean).
-        ref = self.model.u0 if self.model_source == "linearization" else u0
+        ref = self.model.u0 if self.source_kind == "linearization" else u0
         return ((self.spec.low - u0) / su, (self.spec.high - u0) / su,
                 (np.asarray(ref, float) - u0) / su)
 

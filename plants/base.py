@@ -51,6 +51,10 @@ class PlantEnv(gym.Env):
     disturbance_names: tuple = ()
     #: True for plants with a symbolic model (:class:`StatePlant`).
     has_model: bool = False
+    #: True for plants that can run a step on their own built-in control
+    #: (:meth:`step_building_control`): ``_advance`` then gets ``None`` for the action and
+    #: reports ``"applied_action"`` in its extra info.
+    has_building_control: bool = False
 
     def __init__(self, *, days: float, start_day: int, lookahead_steps: int):
         super().__init__()
@@ -88,6 +92,13 @@ class PlantEnv(gym.Env):
     def _observe_initial(self) -> np.ndarray:
         """Observation at reset (before any step)."""
         raise NotImplementedError
+
+    def model(self, mismatch: float = 0.0, seed: int | None = None) -> PlantModel:
+        """Plants that keep their state to themselves have no symbolic model."""
+        raise NotImplementedError(
+            f"{self.plant_spec.name} has no symbolic model; identify one from data (e.g. the "
+            "linear-mpc ARX option, model_source='arx') or use a sibling plant's model as a "
+            "belief")
 
     # ----------------------------------------------------------------------- gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -131,10 +142,39 @@ class PlantEnv(gym.Env):
                    for v, lo, hi in zip(requested, self._low, self._high)]
         a = np.array(clipped)
         obs, reward, extra = self._advance(a, self._d[self._k])
-        self._k += 1
-        self._last_action = a
-        obs = self._checked(obs, f"step {self._k - 1}")
         extra["saturated"] = clipped != requested
+        return self._finish_step(a, obs, reward, extra)
+
+    def step_building_control(self):
+        """One step under the building's own control instead of an action.
+
+        The plant's built-in supervisory control runs the step (for the data center: the
+        EnergyPlus example's set-point managers, thermostats and VAV boxes); nothing is
+        actuated. ``info["applied_action"]`` reports what that control did, in action units
+        (it may lie outside the action bounds, which bind controllers, not the building).
+
+        Raises
+        ------
+        NotImplementedError
+            If the plant has no built-in control (:attr:`has_building_control` is False).
+        """
+        if not self.has_building_control:
+            raise NotImplementedError(f"{self.plant_spec.name} has no built-in control; "
+                                      "give it an action")
+        if self._d is None:
+            raise RuntimeError(f"{self.plant_spec.name}: call reset() before step()")
+        if self._k >= self.n_steps:
+            raise RuntimeError(f"{self.plant_spec.name}: the episode ended after {self.n_steps} "
+                               "steps; call reset() to start a new one")
+        obs, reward, extra = self._advance(None, self._d[self._k])
+        extra["saturated"] = False
+        return self._finish_step(np.asarray(extra["applied_action"], dtype=float), obs, reward,
+                                 extra)
+
+    def _finish_step(self, applied, obs, reward, extra):
+        self._k += 1
+        self._last_action = applied
+        obs = self._checked(obs, f"step {self._k - 1}")
         truncated = self._k >= self.n_steps
         return obs, float(reward), False, truncated, self._info(extra)
 

@@ -41,7 +41,9 @@ def env(plant_name):
 
 
 def test_model_based_controllers_refuse_a_plant_without_a_model():
+    # (linear-mpc does not need one: it identifies an ARX model there by itself)
     without = [p for p in plants.names() if not plants.plant_class(p).has_model]
+    assert _needs_model("lqr") and not _needs_model("linear-mpc")
     for name in controllers.names():
         if _needs_model(name):
             for plant in without:
@@ -52,7 +54,8 @@ def test_model_based_controllers_refuse_a_plant_without_a_model():
 
 def _model_for(ctrl, env):
     """The plant's model for a model-based controller; None for model-free ones."""
-    return env.model() if getattr(ctrl, "needs_model", False) else None
+    wants = getattr(ctrl, "needs_model", False) or getattr(ctrl, "uses_model", False)
+    return env.model() if wants and env.has_model else None
 
 
 @pytest.mark.parametrize("controller_name, plant_name", PAIRS)

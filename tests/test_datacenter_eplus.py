@@ -86,11 +86,73 @@ def test_missing_weather_or_model_file_raises_clearly(tmp_path):
 
 
 def test_users_own_model_file_with_the_same_names_drives_the_same(tmp_path):
-    from plants.datacenter.simplified_building import write_epjson
-    path = write_epjson(tmp_path / "my_datacenter.epJSON")
+    from plants.datacenter.building import write_epjson
+    from plants.datacenter.eplus import engine_version
+    path = write_epjson(tmp_path / "my_datacenter.epJSON", version=engine_version())
     own = run(plants.make("datacenter-eplus", model=str(path), days=1), HOLD)
     default = run(plants.make("datacenter-eplus", days=1), HOLD)
     np.testing.assert_allclose(own, default)
+
+
+def test_the_simplified_building_is_a_named_alternative():
+    simplified = run(plants.make("datacenter-eplus", building="simplified", days=1), HOLD)
+    official = run(plants.make("datacenter-eplus", days=1), HOLD)
+    assert np.isfinite(simplified).all()
+    assert np.abs(simplified[1:, 2] - official[1:, 2]).mean() > 0.5     # not the same building
+    with pytest.raises(ValueError, match="unknown building 'offical'.*official"):
+        plants.make("datacenter-eplus", building="offical")
+
+
+def test_an_episode_runs_across_new_year_on_one_weather_source():
+    # 30 December to 2 January; EnergyPlus's outdoor air, the disturbance handed to the
+    # controller and the forecast are one source.
+    env = plants.make("datacenter-eplus", city="Chicago", start_day=363, days=4,
+                      repeat_weather=True)
+    obs, info = env.reset(seed=0)
+    forecast = env.forecast(4 * 96)
+    seen, told = [], []
+    truncated = False
+    while not truncated:
+        told.append(info["disturbance"][0])
+        obs, _, _, truncated, info = env.step(HOLD)
+        seen.append(obs[0])
+    assert len(seen) == 4 * 96
+    np.testing.assert_allclose(seen, told, atol=1e-9)
+    np.testing.assert_allclose(seen, forecast[:, 0], atol=1e-9)
+    # and the embedded plant is fed the same outdoor air
+    embedded = plants.make("datacenter", city="Chicago", start_day=363, days=4,
+                           repeat_weather=True)
+    embedded.reset(seed=0)
+    np.testing.assert_allclose(embedded.forecast(4 * 96)[:, 0], seen, atol=1e-9)
+
+
+def test_a_controller_may_think_longer_than_the_step_timeout():
+    env = plants.make("datacenter-eplus", days=1, step_timeout=0.5)
+    env.reset(seed=0)
+    env.step(HOLD)
+    time.sleep(1.5)              # the controller thinks; EnergyPlus must wait, not abort
+    obs = env.step(HOLD)[0]
+    assert np.isfinite(obs).all()
+    env.close()
+
+
+def test_the_model_runs_on_the_engines_own_version_tag():
+    from plants.datacenter.eplus import engine_version, model_version
+    env = plants.make("datacenter-eplus", days=1)
+    assert model_version(env._epjson) == engine_version() == env.engine
+    assert engine_version() in __import__("plants").datacenter.eplus.CHECKED_ENGINES
+
+
+def test_the_building_runs_itself_and_reports_what_it_did():
+    env = plants.make("datacenter-eplus", days=1)
+    env.reset(seed=0)
+    for _ in range(48):
+        obs, _, _, _, info = env.step_building_control()
+    applied = info["applied_action"]
+    assert 11.9 < applied[0] < 18.1 and 11.9 < applied[1] < 18.1     # its 12–18 °C manager
+    assert 2.0 < applied[2] <= 6.25                                  # West fan's maximum
+    assert np.array_equal(info["previous_action"], applied)
+    env.close()
 
 
 def test_close_stops_a_running_simulation_and_its_thread():
@@ -131,7 +193,8 @@ def test_parallel_episodes_in_processes_match_the_sequential_run():
 
 
 def test_it_power_follows_the_cpu_loading_of_the_same_step():
-    traj = toolkit.rollout("datacenter-eplus", __import__("controllers").make("rule-based"),
+    hold = __import__("controllers").make("constant", action=HOLD)
+    traj = toolkit.rollout("datacenter-eplus", hold,
                            toolkit.Scenario(city="SF", days=1, seed=4)).trajectory
     dp = np.diff(traj["P_ite"].to_numpy())
     dl = np.diff(traj["d_L_west"].to_numpy())

@@ -84,7 +84,7 @@ def test_problem_is_dpp_and_built_once(plant, operating_point):
     problem = ctrl.mpc.problem
     assert problem.is_dpp()
     assert ctrl.forecast_steps == ctrl.horizon == 24
-    assert ctrl.needs_model
+    assert ctrl.uses_model and ctrl.source_kind == "linearization"
     # Relinearising makes the model matrices parameters; a fixed point keeps them constant.
     assert ("A" in ctrl.mpc.params) == (operating_point == "current")
     obs, info = env.reset(seed=0)
@@ -103,6 +103,7 @@ def test_options_are_checked():
     with pytest.raises(ValueError, match="horizon"):
         LinearMPCController(horizon=0)
     assert LinearMPCController(model_source="arx").needs_model is False
+    assert LinearMPCController().needs_model is False             # "auto": ARX without one
     env = plants.make("datacenter", days=1)
     with pytest.raises(ValueError, match="operating_point"):
         LinearMPCController(operating_point="somewhere").reset(env.plant_spec, env.model())
@@ -249,10 +250,21 @@ def test_arx_model_source_runs_on_energyplus():
     assert ctrl.model is None
     _assert_safe(result)
     assert all(e["status"] in SOLVED for e in ctrl.log)
+    # The official building starts from its own control's warm-up (East zone near 27 °C):
+    # judge comfort once the first six hours have pulled it into the band.
     traj = result.trajectory
-    assert metrics.tvr(traj, result.spec) <= 0.1
-    assert metrics.daily_avg_power_kw(traj, result.spec) < 100.0      # PID: about 108 kW
+    assert metrics.tvr(traj.iloc[24:], result.spec) <= 0.1
+    assert metrics.daily_avg_power_kw(traj, result.spec) < 110.0  # the building's own: ~123 kW
     assert np.all(np.abs(traj[["T_west", "T_east"]].iloc[8:].mean() - 23.5) < 0.3)
+
+
+def test_plain_linear_mpc_identifies_arx_by_itself_on_energyplus():
+    ctrl = LinearMPCController(warmup_steps=96, horizon=8)
+    _rollout("datacenter-eplus", ctrl, 2, **SF)
+    assert ctrl.source_kind == "arx" and ctrl.arx is not None
+    ctrl2 = LinearMPCController(horizon=8)
+    _rollout("datacenter", ctrl2, 0.25, **SF)
+    assert ctrl2.source_kind == "linearization"
 
 
 def test_arx_online_identification_after_warmup():

@@ -25,7 +25,7 @@ import plants
 from controllers.base import BaseController
 from plants.spec import PlantSpec, Transition
 
-from .safety import SafetyLayer
+from .safety import SafetyLayer, SafetyResult
 from .scenario import Scenario
 
 __all__ = ["rollout", "RolloutResult", "RolloutError", "build_plant", "PROGRESS_LOG_S"]
@@ -140,10 +140,10 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     start_wall = time.perf_counter()
     env = build_plant(plant, scenario)
     spec: PlantSpec = env.plant_spec
-    try:
-        model = env.model() if getattr(controller, "needs_model", True) else None
-    except NotImplementedError:
-        model = None
+    # A plant's model goes to controllers that need it or can use it, where the plant has one.
+    wants_model = getattr(controller, "needs_model", True) or getattr(controller, "uses_model",
+                                                                      False)
+    model = env.model() if wants_model and getattr(env, "has_model", False) else None
     obs, info = env.reset(seed=scenario.seed)
     try:
         controller.reset(spec, model, scenario.seed)
@@ -161,7 +161,12 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     reward_log = np.empty(n)
     intervened_log = np.zeros(n, dtype=bool)
     decision_ms = np.empty(n)
+    applied_log = np.empty((n, spec.n_act))
     previous = np.array(spec.nominal_action, dtype=float)
+    # A controller that defers to the building (rule-based) lets a plant with a built-in
+    # control run itself; on other plants it acts like any controller.
+    building_control = bool(getattr(controller, "defers_to_building", False)
+                            and getattr(env, "has_building_control", False))
     # Controllers that keep the base class's no-op observe() skip building Transitions.
     observes = getattr(type(controller), "observe", None) is not BaseController.observe
     log_every = PROGRESS_LOG_S
@@ -171,22 +176,36 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
         for k in range(n):
             if forecast_steps:
                 info["forecast"] = env.forecast(forecast_steps)
-            t0 = time.perf_counter_ns()
-            try:
-                requested = controller.act(obs, info)
-            except Exception as exc:
-                raise RolloutError(f"{where}: act() raised at step {k}: "
-                                   f"{type(exc).__name__}: {exc}") from exc
-            decision_ms[k] = (time.perf_counter_ns() - t0) * 1e-6
-            try:
-                safe = safety.apply(requested, previous)
-            except (TypeError, ValueError) as exc:
-                raise RolloutError(f"{where}: unusable action at step {k}: {exc}") from exc
-            try:
-                next_obs, reward, terminated, truncated, next_info = env.step(safe.action)
-            except Exception as exc:
-                raise RolloutError(f"{where}: plant {spec.name!r} failed at step {k}: "
-                                   f"{type(exc).__name__}: {exc}") from exc
+            if building_control:
+                # The building runs itself: no decision, no safety layer, nothing actuated.
+                decision_ms[k] = 0.0
+                try:
+                    next_obs, reward, terminated, truncated, next_info = \
+                        env.step_building_control()
+                except Exception as exc:
+                    raise RolloutError(f"{where}: plant {spec.name!r} failed at step {k}: "
+                                       f"{type(exc).__name__}: {exc}") from exc
+                requested = np.asarray(next_info["applied_action"], dtype=float)
+                untouched = np.zeros(spec.n_act, dtype=bool)
+                safe = SafetyResult(requested, False, untouched, untouched, untouched)
+            else:
+                t0 = time.perf_counter_ns()
+                try:
+                    requested = controller.act(obs, info)
+                except Exception as exc:
+                    raise RolloutError(f"{where}: act() raised at step {k}: "
+                                       f"{type(exc).__name__}: {exc}") from exc
+                decision_ms[k] = (time.perf_counter_ns() - t0) * 1e-6
+                try:
+                    safe = safety.apply(requested, previous)
+                except (TypeError, ValueError) as exc:
+                    raise RolloutError(f"{where}: unusable action at step {k}: {exc}") from exc
+                try:
+                    next_obs, reward, terminated, truncated, next_info = env.step(safe.action)
+                except Exception as exc:
+                    raise RolloutError(f"{where}: plant {spec.name!r} failed at step {k}: "
+                                       f"{type(exc).__name__}: {exc}") from exc
+            applied_log[k] = next_info.get("applied_action", safe.action)
             next_obs = np.asarray(next_obs, dtype=float)
             if not (math.isfinite(next_obs.sum()) and math.isfinite(reward)):
                 raise RolloutError(f"{where}: plant {spec.name!r} returned "
@@ -234,6 +253,8 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     columns.update({nm: obs_log[:used, i] for i, nm in enumerate(spec.observation_names)})
     columns.update({nm: act_log[:used, i] for i, nm in enumerate(spec.action_names)})
     columns.update({f"{nm}_req": req_log[:used, i] for i, nm in enumerate(spec.action_names)})
+    columns.update({f"{nm}_applied": applied_log[:used, i]
+                    for i, nm in enumerate(spec.action_names)})
     dnames = env.disturbance_names
     columns.update({f"d_{nm}": dist_log[:used, i] for i, nm in enumerate(dnames)})
     columns.update(reward=reward_log[:used], intervened=intervened_log[:used],

@@ -518,6 +518,7 @@ class DataCenterEplusPlant(PlantEnv):
                          description="two-zone data center on EnergyPlus", family="datacenter")
     disturbance_names = DataCenterScenario.disturbance_names
     disturbance_units = DataCenterScenario.disturbance_units
+    has_building_control = True
     _OPTIONS = SCENARIO_OPTIONS + ("building", "model", "retag_version", "step_timeout",
                                    "keep_output")
 

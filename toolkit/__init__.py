@@ -7,6 +7,7 @@
 ['pid', 'rule-based']
 """
 from .compare import CompareError, RolloutTask, compare, run_task
+from .crossvalidate import CrossValidation, crossvalidate
 from .results import Results
 from .rollout import RolloutError, RolloutResult, build_plant, rollout
 from .safety import SafetyLayer, SafetyResult
@@ -14,6 +15,6 @@ from .scenario import Scenario
 from .store import ResultStore
 from .sweep import Sweep, sweep
 
-__all__ = ["compare", "rollout", "Scenario", "Results", "SafetyLayer", "SafetyResult",
+__all__ = ["compare", "crossvalidate", "CrossValidation", "rollout", "Scenario", "Results", "SafetyLayer", "SafetyResult",
            "RolloutResult", "RolloutError", "CompareError", "RolloutTask", "run_task",
            "build_plant", "sweep", "Sweep", "ResultStore"]

@@ -2,11 +2,16 @@
 
 >>> import controllers
 >>> controllers.names()
-['constant', 'rule-based', 'random', 'pid', 'lqr', 'lqr+observer', 'lqr+kalman', 'linear-mpc', 'nonlinear-mpc', 'mbrl', 'mbrl-dagger', 'ppo']
+['constant', 'rule-based', 'random', 'safe-exploration', 'pid', 'lqr', 'lqr+observer', 'lqr+kalman', 'linear-mpc', 'nonlinear-mpc', 'mbrl', 'mbrl-dagger', 'ppo']
 >>> ctrl = controllers.make("pid", kp=0.5)
 
 Every controller follows :class:`~controllers.base.Controller`: ``reset(spec, model, seed)``,
 ``act(obs, info) -> action`` and ``observe(transition)``.
+
+Exploration for learned models: ``random`` (the paper's random walk in the safety-aware
+action space, which overheats the data center's zones) and ``safe-exploration`` (bounded
+excitation around PID that keeps every zone in an allowable envelope; the default of
+``mbrl`` and ``mbrl-dagger``).
 """
 from __future__ import annotations
 
@@ -21,6 +26,7 @@ _REGISTRY = {
     "constant": "controllers.baselines:ConstantController",
     "rule-based": "controllers.baselines:RuleBasedController",
     "random": "controllers.baselines:RandomController",
+    "safe-exploration": "controllers.exploration:SafeExplorationController",
     "pid": "controllers.pid:PIDController",
     "lqr": "controllers.lqr:LQRController",
     "lqr+observer": "controllers.lqr:LQRObserverController",

@@ -409,6 +409,9 @@ class SingleZonePlant(StatePlant):
         action_max_change=(1000.0, 10.0),
         comfort_band={"T3": (69.0, 73.0)},
         comfort_target={"T3": 71.0},
+        # nominal: the A1 envelope of the data center (15-32 degC) in degF, so exploration
+        # defaults read the same on both families; an office would choose a tighter one
+        allowable_band={"T3": (59.0, 89.6)},
         nominal_action=tuple(float(v) for v in _U0),
         kpi_columns=("daily_avg_power_kw", "tvr", "energy_kwh", "hvac_energy_kwh",
                      "comfort_violation_kh", "clipped_steps", "decision_ms_mean",

@@ -66,6 +66,12 @@ class PlantSpec:
     family : str
         Plants of one family are the same building on different simulators and share
         controller defaults (tuning, rule values); default: the name.
+    allowable_band : Mapping[str, tuple[float, float]]
+        For each comfort temperature, the wider ``(low, high)`` envelope the equipment or the
+        occupants tolerate (observation unit), e.g. ASHRAE class A1's 15–32 °C allowable inlet
+        range for the data center. Exploration keeps inside it and the learning-period KPIs
+        count steps outside it. Empty: the plant declares none. Each entry must contain its
+        comfort band.
     """
 
     name: str
@@ -86,6 +92,7 @@ class PlantSpec:
     control_loops: tuple = ()
     description: str = ""
     family: str = ""
+    allowable_band: Mapping[str, tuple] = field(default_factory=dict)
 
     def __post_init__(self):
         n_obs, n_act = len(self.observation_names), len(self.action_names)
@@ -115,6 +122,13 @@ class PlantSpec:
                            {k: (float(lo), float(hi)) for k, (lo, hi) in self.comfort_band.items()})
         object.__setattr__(self, "comfort_target",
                            {k: float(v) for k, v in self.comfort_target.items()})
+        allowable = {k: (float(lo), float(hi)) for k, (lo, hi) in self.allowable_band.items()}
+        for obs, (lo, hi) in allowable.items():
+            band = self.comfort_band.get(obs)
+            if band is None or not lo <= band[0] < band[1] <= hi:
+                raise ValueError(f"allowable band {obs!r} {(lo, hi)} must contain the comfort "
+                                 f"band {band}")
+        object.__setattr__(self, "allowable_band", allowable)
         for loop in self.control_loops:
             obs, act, sign = loop
             self.obs_index(obs), self.action_index(act)

@@ -24,7 +24,7 @@ def _applied(result):
 def runs():
     ctrl = MBRLController(**SMALL)
     learned = toolkit.rollout("datacenter", ctrl, SCENARIO)
-    default = toolkit.rollout("datacenter", "random", SCENARIO)
+    default = toolkit.rollout("datacenter", "safe-exploration", SCENARIO)
     return ctrl, learned, default
 
 
@@ -41,7 +41,7 @@ def test_options_are_validated():
     ctrl = MBRLController()
     assert (ctrl.init_steps, ctrl.dataset_days, ctrl.retrain_every_days, ctrl.epochs,
             ctrl.window, ctrl.horizon, ctrl.candidates, ctrl.hidden, ctrl.gamma,
-            ctrl.default) == (65 * 96, 120, 7, 30, 20, 5, 8192, 32, 0.95, "random")
+            ctrl.default) == (65 * 96, 120, 7, 30, 20, 5, 8192, 32, 0.95, "safe-exploration")
     assert ctrl.name == "mbrl" and ctrl.needs_model is False
 
 
@@ -196,7 +196,7 @@ def test_diverged_training_is_counted_and_the_default_keeps_acting(monkeypatch):
     monkeypatch.setattr(mbrl_module, "train", diverging)
     ctrl = MBRLController(**SMALL)
     result = toolkit.rollout("datacenter", ctrl, toolkit.Scenario(city="SF", days=3))
-    pid = toolkit.rollout("datacenter", "random", toolkit.Scenario(city="SF", days=3))
+    pid = toolkit.rollout("datacenter", "safe-exploration", toolkit.Scenario(city="SF", days=3))
     assert ctrl.training_failures == ctrl.trainings == 2 and not ctrl.trained
     # no good weights ever: the default controller acted throughout
     np.testing.assert_array_equal(_applied(result), _applied(pid))

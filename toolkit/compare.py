@@ -69,7 +69,13 @@ class RolloutTask:
 
 
 def run_task(task: RolloutTask, progress=None) -> tuple[dict, pd.DataFrame]:
-    """Run one task; return its KPI row and its trajectory (with identifying columns)."""
+    """Run one task; return its KPI row and its trajectory (with identifying columns).
+
+    The plant's KPIs (:func:`toolkit.metrics.kpis`) come from the scored steps; ``learn_s``
+    (time in ``observe``) from all steps, and ``learn_envelope_violation`` /
+    ``learn_peak_temp`` (:func:`toolkit.metrics.learning_kpis`) from the learning steps (NaN
+    without learning days).
+    """
     controller = task.build_controller()
     result = rollout(task.plant, controller, task.scenario, progress=progress, label=task.label)
     row = {"plant": result.spec.name, "scenario": result.scenario, "controller": task.label,
@@ -78,7 +84,13 @@ def run_task(task: RolloutTask, progress=None) -> tuple[dict, pd.DataFrame]:
     if scored.empty:
         raise RolloutError(f"controller {task.label!r} on scenario {result.scenario!r}: the "
                            "episode ended before the scored period began")
-    row.update(metrics.kpis(scored, result.spec, result.train_env_steps))
+    kpis = metrics.kpis(scored, result.spec, result.train_env_steps)
+    for column, value in kpis.items():
+        row[column] = value
+        if column == "decision_ms_p95":     # learning time beside the decision time
+            row["learn_s"] = result.learn_s
+    row.setdefault("learn_s", result.learn_s)
+    row.update(metrics.learning_kpis(result.trajectory, result.spec))
     row.update(steps=len(result.trajectory), wall_s=result.wall_s)
     traj = result.trajectory
     traj.insert(0, "controller", task.label)

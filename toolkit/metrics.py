@@ -17,6 +17,11 @@ Definitions (FACTS.md §1 and §5):
 - ``pue``: Σ total power / Σ reference power (IT power for the data center).
 - ``clipped_steps``: steps where the safety layer changed the requested action.
 - ``decision_ms_mean``, ``decision_ms_p95``: controller ``act`` time, milliseconds.
+- (``learn_s``, the controller's ``observe`` time over the learning and scored periods, is
+  timed by :func:`toolkit.rollout` and put in the table by :func:`toolkit.compare.run_task`.)
+- ``learn_envelope_violation``, ``learn_peak_temp`` (:func:`learning_kpis`): what the
+  learning period cost — share of its steps with any comfort temperature outside the plant's
+  ``allowable_band`` (15–32 °C on the data center), and its highest comfort temperature.
 """
 from __future__ import annotations
 
@@ -27,7 +32,8 @@ from plants.spec import PlantSpec
 
 __all__ = ["total_power_w", "daily_avg_power_kw", "tvr", "energy_kwh", "hvac_energy_kwh",
            "comfort_violation_kh", "pue", "clipped_steps", "decision_ms_mean",
-           "decision_ms_p95", "mean_reward", "kpis", "KPI_FUNCTIONS"]
+           "decision_ms_p95", "envelope_violation", "peak_temp", "learning_kpis",
+           "mean_reward", "kpis", "KPI_FUNCTIONS"]
 
 
 def _day_index(traj: pd.DataFrame, spec: PlantSpec) -> np.ndarray:
@@ -105,6 +111,47 @@ def decision_ms_mean(traj: pd.DataFrame, spec: PlantSpec | None = None) -> float
 def decision_ms_p95(traj: pd.DataFrame, spec: PlantSpec | None = None) -> float:
     """95th percentile of the controller's ``act`` wall time, ms."""
     return float(np.percentile(traj["decision_ms"].to_numpy(), 95))
+
+
+def envelope_violation(traj: pd.DataFrame, spec: PlantSpec) -> float:
+    """Share of steps with any comfort temperature outside the plant's ``allowable_band``, -.
+
+    NaN when the trajectory is empty or the plant declares no allowable band.
+    """
+    if traj.empty or not spec.allowable_band:
+        return float("nan")
+    names = list(spec.allowable_band)
+    temps = traj[names].to_numpy(dtype=float)
+    low = np.array([spec.allowable_band[n][0] for n in names])
+    high = np.array([spec.allowable_band[n][1] for n in names])
+    return float(((temps < low) | (temps > high)).any(axis=1).mean())
+
+
+def peak_temp(traj: pd.DataFrame, spec: PlantSpec) -> float:
+    """Highest comfort temperature of the trajectory (observation unit); NaN when empty or
+    when the plant has no comfort band."""
+    if traj.empty or not spec.comfort_band:
+        return float("nan")
+    return float(traj[list(spec.comfort_band)].to_numpy(dtype=float).max())
+
+
+def learning_kpis(traj: pd.DataFrame, spec: PlantSpec) -> dict:
+    """What the learning period cost: its envelope violation share and peak temperature.
+
+    Parameters
+    ----------
+    traj : pandas.DataFrame
+        A whole rollout trajectory; its ``phase == "train"`` rows are the learning period.
+
+    Returns
+    -------
+    dict
+        ``learn_envelope_violation`` (-) and ``learn_peak_temp`` (temperature unit), both NaN
+        when the scenario has no learning days.
+    """
+    train = traj[traj["phase"] == "train"] if "phase" in traj else traj.iloc[:0]
+    return {"learn_envelope_violation": envelope_violation(train, spec),
+            "learn_peak_temp": peak_temp(train, spec)}
 
 
 def mean_reward(traj: pd.DataFrame, spec: PlantSpec | None = None) -> float:

@@ -4,9 +4,16 @@
 ``observe``. It records every step in a DataFrame; KPIs are computed from that afterwards, so
 every controller is scored by the same code.
 
+``observe`` is timed too (:attr:`RolloutResult.learn_s`): a learner trains and retrains there,
+so its decision time (``decision_ms``, ``act`` only) and its learning time stay apart. The
+learning time is a total, not a column, so trajectories stay reproducible apart from
+``decision_ms``.
+
 A rollout that runs longer than :data:`PROGRESS_LOG_S` logs its progress (step, share done,
 elapsed and remaining wall time) on the ``toolkit.rollout`` logger at INFO level, so a long
-rollout on a worker process shows in that worker's log.
+rollout on a worker process shows in that worker's log. The time left is estimated from the
+recent pace (:class:`TimeLeft`), so a slow planning phase after fast exploration does not look
+fast.
 """
 from __future__ import annotations
 
@@ -28,7 +35,8 @@ from plants.spec import PlantSpec, Transition
 from .safety import SafetyLayer, SafetyResult
 from .scenario import Scenario
 
-__all__ = ["rollout", "RolloutResult", "RolloutError", "build_plant", "PROGRESS_LOG_S"]
+__all__ = ["rollout", "RolloutResult", "RolloutError", "build_plant", "PROGRESS_LOG_S",
+           "TimeLeft"]
 
 logger = logging.getLogger(__name__)
 
@@ -58,6 +66,9 @@ class RolloutResult:
         Steps the controller learned from, as it reported them.
     wall_s : float
         Wall time of the whole rollout, s.
+    learn_s : float
+        Wall time spent in the controller's ``observe`` (training and retraining), learning
+        and scored periods together, s.
     """
 
     trajectory: pd.DataFrame
@@ -67,6 +78,50 @@ class RolloutResult:
     train_env_steps: int = 0
     wall_s: float = 0.0
     meta: dict = field(default_factory=dict)
+    learn_s: float = 0.0
+
+
+class TimeLeft:
+    """Remaining wall time of a rollout from the recent pace of each phase.
+
+    A learner is fast while it explores and slow once it plans, so the average pace since the
+    start underestimates what is left. The pace here is that of the last ``window`` steps
+    (one day) of the current phase; the scored phase's steps are estimated at the learning
+    phase's recent pace until the scored phase has a pace of its own.
+
+    Parameters
+    ----------
+    n_steps : int
+        Steps of the rollout.
+    train_steps : int
+        Steps of the learning (``"train"``) phase at its start.
+    window : int
+        Steps over which the pace is measured (a day's).
+    """
+
+    def __init__(self, n_steps: int, train_steps: int, window: int):
+        self.n_steps, self.train_steps = int(n_steps), int(train_steps)
+        self.window = max(int(window), 1)
+        self._marks: list[tuple[int, float]] = []       # (steps done, wall s) of the phase
+        self._phase_train = None
+
+    def mark(self, steps_done: int, now: float) -> None:
+        """Record that ``steps_done`` steps were finished at wall time ``now`` (s)."""
+        in_train = steps_done <= self.train_steps
+        if in_train != self._phase_train:       # a new phase: its pace starts afresh
+            self._marks = [self._marks[-1]] if self._marks and not in_train else []
+            self._phase_train = in_train
+        self._marks.append((int(steps_done), float(now)))
+        while len(self._marks) > 2 and self._marks[-1][0] - self._marks[1][0] >= self.window:
+            self._marks.pop(0)
+
+    def seconds_left(self) -> float:
+        """Estimated wall time to finish, s (NaN before two marks)."""
+        if len(self._marks) < 2:
+            return float("nan")
+        (k0, t0), (k1, t1) = self._marks[0], self._marks[-1]
+        pace = (t1 - t0) / max(k1 - k0, 1)
+        return pace * (self.n_steps - k1)
 
 
 def build_plant(plant, scenario: Scenario):
@@ -122,8 +177,9 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     RolloutResult
         ``trajectory`` columns: ``step``, ``time_s``, one column per observation (interval
         averages over the step), per applied action, per requested action (``<name>_req``),
-        per disturbance (``d_<name>``), ``reward``, ``intervened``, ``decision_ms`` and
-        ``phase`` (``"train"`` during the scenario's learning days, then ``"score"``).
+        per disturbance (``d_<name>``), ``reward``, ``intervened``, ``decision_ms`` (``act``
+        wall time, ms) and ``phase`` (``"train"`` during the scenario's learning days, then
+        ``"score"``).
 
     Raises
     ------
@@ -161,6 +217,7 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     reward_log = np.empty(n)
     intervened_log = np.zeros(n, dtype=bool)
     decision_ms = np.empty(n)
+    learn_ns = 0                    # wall time in observe(): a learner's training
     applied_log = np.empty((n, spec.n_act))
     previous = np.array(spec.nominal_action, dtype=float)
     # A controller that defers to the building (rule-based) lets a plant with a built-in
@@ -171,6 +228,9 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     observes = getattr(type(controller), "observe", None) is not BaseController.observe
     log_every = PROGRESS_LOG_S
     next_log = time.perf_counter() + log_every
+    train_steps = int(round(scenario.train_days * 86400.0 / spec.control_interval))
+    time_left = TimeLeft(n, train_steps, round(86400.0 / spec.control_interval))
+    time_left.mark(0, time.perf_counter())
     k = 0
     try:
         for k in range(n):
@@ -212,12 +272,14 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
                                    f"{_non_finite(spec, next_obs, reward)} at step {k}; the "
                                    "rollout stops so that no KPI is computed from it")
             if observes:
+                t0 = time.perf_counter_ns()
                 try:
                     controller.observe(Transition(obs, safe.action, reward, next_obs, terminated,
                                                   truncated, next_info))
                 except Exception as exc:
                     raise RolloutError(f"{where}: observe() raised at step {k}: "
                                        f"{type(exc).__name__}: {exc}") from exc
+                learn_ns += time.perf_counter_ns() - t0
             obs_log[k] = next_obs
             act_log[k] = safe.action
             req_log[k] = requested          # as asked, NaN included (shape already checked)
@@ -229,12 +291,12 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
                 if progress is not None:
                     progress(96)
                 now = time.perf_counter()
+                time_left.mark(k + 1, now)
                 if now >= next_log:
                     next_log = now + log_every
-                    elapsed = now - start_wall
-                    logger.info("%s: step %d/%d (%.0f %%), %.0f s elapsed, about %.0f s left",
-                                where, k + 1, n, 100.0 * (k + 1) / n, elapsed,
-                                elapsed * (n - k - 1) / (k + 1))
+                    logger.info("%s: step %d/%d (%.0f %%), %.0f s elapsed, about %.1f s left",
+                                where, k + 1, n, 100.0 * (k + 1) / n, now - start_wall,
+                                time_left.seconds_left())
             if terminated or truncated:
                 break
     except BaseException:
@@ -259,9 +321,8 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     columns.update({f"d_{nm}": dist_log[:used, i] for i, nm in enumerate(dnames)})
     columns.update(reward=reward_log[:used], intervened=intervened_log[:used],
                    decision_ms=decision_ms[:used])
-    train_steps = int(round(scenario.train_days * 86400.0 / dt))
     columns["phase"] = np.where(steps < train_steps, "train", "score")
     traj = pd.DataFrame(columns)
     return RolloutResult(trajectory=traj, spec=spec, controller=name, scenario=scenario.name,
                          train_env_steps=int(getattr(controller, "train_env_steps", 0) or 0),
-                         wall_s=time.perf_counter() - start_wall)
+                         wall_s=time.perf_counter() - start_wall, learn_s=learn_ns * 1e-9)

@@ -6,7 +6,8 @@ whole days, the periodic retraining of the dynamics model, the sensor-fault hold
 
 Phases of ``act`` (``phase`` in :attr:`DAggerController.log`):
 
-1. ``"initial"``: the default controller acts until the dynamics model's first training.
+1. ``"initial"``: the default controller (``default``, inherited from ``mbrl``:
+   ``safe-exploration``) acts until the dynamics model's first training.
 2. ``"mpc"``: after it, and until the policy's first training, the shooting MPC acts (so the
    behaviour is defined); each of its decisions is also stored as a label.
 3. ``"policy"``: once the policy is trained, :class:`ImitationPolicy` acts. The MPC only

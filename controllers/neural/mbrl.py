@@ -2,7 +2,7 @@
 
 Everything happens online within one episode, through the controller protocol:
 
-1. **Initial phase.** The default controller (``default``, PID unless told otherwise) acts for
+1. **Initial phase.** The default controller (``default``, ``safe-exploration``) acts for
    the first ``init_steps`` steps (paper: 65 days); every transition goes into the dataset.
 2. **First training.** After ``init_steps`` observed steps the LSTM-attention model
    (:class:`~controllers.neural.dynamics.DynamicsModel`) is trained for ``epochs`` epochs on
@@ -105,10 +105,14 @@ class MBRLController(BaseController):
         Discount of the planned return, in (0, 1] (0.95).
     default : str
         Registered controller that acts during the initial phase and collects the first data
-        (built with :func:`controllers.make`). ``"random"`` (default): a random walk in the
-        safety-aware action space, the paper's random action sequences. The paper's wording,
-        the building's own controller (``"pid"``), gives data in which the flows never move,
-        and the planner then exploits what the model never saw (README, *Measured*).
+        (built with :func:`controllers.make`). ``"safe-exploration"`` (default): bounded
+        excitation of every input around PID, with every zone kept in the plant's allowable
+        envelope (ASHRAE A1 15–32 °C on the data center; see
+        :mod:`controllers.exploration` and ``benchmarks/exploration.py``). ``"random"``: the
+        paper's random walk in the safety-aware action space, which covers the whole action
+        range but drives the data center's zones above 35 °C in about half the steps. The
+        building's own controller (``"pid"``) gives data in which the flows never move, and
+        the planner then exploits what the model never saw (README, *Measured*).
     fallback : str
         Registered controller that acts while the planner has no clean history after a sensor
         fault (``"pid"``); it sees every clean step, so it is warm when needed. When it equals
@@ -183,7 +187,8 @@ class MBRLController(BaseController):
     OPTIONS = {"init_steps": 65 * 96, "dataset_days": 120, "retrain_every_days": 7,
                "epochs": 30, "window": 20, "horizon": 5, "candidates": 8192, "hidden": 32,
                "readout": "attention+last",
-               "gamma": 0.95, "default": "random", "fallback": "pid", "device": "auto",
+               "gamma": 0.95, "default": "safe-exploration", "fallback": "pid",
+               "device": "auto",
                "threads": 2,
                "method": "incremental", "obs_range": None, "sampler": "uniform",
                "cem_iterations": 3, "elite_fraction": 0.1, "ensemble": 1,

@@ -33,6 +33,8 @@ DATACENTER_SPEC = PlantSpec(
     action_max_change=(1.0, 1.0, 1.0, 1.0),
     comfort_band={"T_west": (22.0, 25.0), "T_east": (22.0, 25.0)},
     comfort_target={"T_west": 23.5, "T_east": 23.5},
+    # ASHRAE class A1 allowable inlet range (the comfort band is inside the recommended one)
+    allowable_band={"T_west": (15.0, 32.0), "T_east": (15.0, 32.0)},
     kpi_columns=("daily_avg_power_kw", "tvr", "energy_kwh", "hvac_energy_kwh",
                  "comfort_violation_kh", "pue", "clipped_steps", "decision_ms_mean",
                  "decision_ms_p95", "train_env_steps"),

@@ -88,12 +88,14 @@ def run_crossvalidate(out: Path, executor, days: int = 7) -> pd.DataFrame:
     return cv.summary
 
 
-def run_main(out: Path, executor, plants_=PLANTS, train_days: int = 65, days: int = 28
-             ) -> pd.DataFrame:
+def run_main(out: Path, executor, plants_=PLANTS, names=("rule-based", "pid", "linear-mpc",
+                                                       "mbrl"),
+             train_days: int = 65, days: int = 28) -> pd.DataFrame:
     from toolkit.reproduction import get_size
     mbrl = ("mbrl", dict(get_size("medium").mbrl, init_steps=train_days * 96))
     ctrls = {"rule-based": "rule-based", "pid": "pid", "linear-mpc": "linear-mpc",
              "mbrl": mbrl}
+    ctrls = {name: ctrls[name] for name in names}
     scenarios = [toolkit.Scenario(city=c, days=days, train_days=train_days)
                  for c in ("SF", "Chicago")]
     results = toolkit.compare(list(plants_), ctrls, scenarios, executor=executor)
@@ -111,6 +113,8 @@ def main(argv=None) -> None:
     parser.add_argument("--out", default="results/reference-building")
     parser.add_argument("--plants", default=",".join(PLANTS),
                         help="plants of the main comparison (comma-separated)")
+    parser.add_argument("--controllers", default="rule-based,pid,linear-mpc,mbrl",
+                        help="controllers of the main comparison (comma-separated)")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -127,7 +131,8 @@ def main(argv=None) -> None:
             continue
         table = (run_replay(out) if part == "replay" else
                  run_crossvalidate(out, executor) if part == "crossvalidate" else
-                 run_main(out, executor, args.plants.split(",")))
+                 run_main(out, executor, args.plants.split(","),
+                          args.controllers.split(",")))
         table.to_csv(path, index=False)
         with pd.option_context("display.width", 200, "display.max_columns", 40):
             print(f"\n{part}:\n{table.round(3).to_string(index=False)}", flush=True)

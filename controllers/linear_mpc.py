@@ -64,7 +64,10 @@ plant has one and identifies an ARX model where it has none, as on ``datacenter-
   trajectory DataFrame, e.g. of :func:`toolkit.calibration.random_safe_actions` played by
   :class:`~toolkit.calibration.ReplayController`, or a fitted
   :class:`~controllers.arx.ARXModel`). Without it the controller identifies online: for the
-  first ``warmup_steps`` it runs the plant's PID (:mod:`controllers.pid`) with a dither on
+  first ``warmup_steps`` it runs ``warmup``: by default ``safe-exploration``
+  (:mod:`controllers.exploration`: the plant's PID with a bounded excitation guarded to keep
+  the zones inside the allowable envelope), or ``"dither"``, the plant's PID
+  (:mod:`controllers.pid`) with a small dither on
   every input (a zero-mean random walk of steps up to ``excitation`` × the rate limit), within
   the bounds and rate limits, so the zone stays near its set point while the data excite the
   model; then it fits the ARX model on what it saw and switches to MPC. The QP is built, once,
@@ -99,6 +102,7 @@ import osqp
 
 from .arx import ARXModel, arx_from_trajectory, default_arx_outputs, fit_arx
 from .base import BaseController, weight_matrix
+from .exploration import SafeExplorationController
 from .pid import PIDController
 from .estimators import (augment_with_loads, build_estimator, default_loads,
                          observation_timing, typical_scale)
@@ -531,8 +535,13 @@ class LinearMPCController(BaseController):
     arx_disturbances : sequence of int, optional
         Online identification only: entries of the disturbance vector to use (default all).
     warmup_steps : int, optional
-        Online identification: steps of excitation before the fit; default ten times the
+        Online identification: steps of excitation before the fit, which uses the second
+        half of them (the first lets the plant settle); default twenty times the
         number of coefficients per output.
+    warmup : {"safe-exploration", "dither"}, optional
+        Online identification: the excitation of the warm-up (module docstring). The default
+        excites the plant enough for a useful model on the official EnergyPlus building (the
+        dither's small moves gave an ARX model that let the West room drift to 28 °C).
     excitation : float, optional
         Online identification: the dither's largest step as a fraction of each input's rate
         limit (default 0.25: the zones stay within about 2 K of their set points on both
@@ -610,7 +619,8 @@ class LinearMPCController(BaseController):
     OPTIONS = {"horizon": 24, "model_source": "auto", "operating_point": "current",
                "estimator": "observer", "estimator_options": None,
                "identification_data": None, "arx_orders": (2, 3, 2), "arx_outputs": None,
-               "arx_disturbances": None, "warmup_steps": None, "excitation": 0.25,
+               "arx_disturbances": None, "warmup_steps": None,
+               "warmup": "safe-exploration", "excitation": 0.25,
                "bias_gain": 0.3, "objective": "economic", "energy_weight": 0.01,
                "comfort_weight": 0.5, "slack_weight": 10.0, "slack_weight_sq": 10.0,
                "move_weight": 0.1, "input_weight": 0.0, "comfort_band": None,
@@ -671,6 +681,10 @@ class LinearMPCController(BaseController):
             self._start()
         else:
             self._dither = np.zeros(spec.n_act)
+            self._explorer = None
+            if self.warmup == "safe-exploration" and spec.control_loops:
+                self._explorer = SafeExplorationController()
+                self._explorer.reset(spec, None, seed)
             self._baseline = PIDController() if spec.control_loops else None
             if self._baseline is not None:
                 self._baseline.reset(spec, None, seed)
@@ -690,6 +704,9 @@ class LinearMPCController(BaseController):
         if self.objective not in ("economic", "tracking"):
             raise ValueError(f"controller {self.name!r}: objective must be 'economic' or "
                              f"'tracking', got {self.objective!r}")
+        if self.warmup not in ("safe-exploration", "dither"):
+            raise ValueError(f"controller {self.name!r}: warmup must be 'safe-exploration' or "
+                             f"'dither', got {self.warmup!r}")
         if self.warmup_steps is not None and (int(self.warmup_steps) != self.warmup_steps
                                               or self.warmup_steps < 1):
             raise ValueError(f"controller {self.name!r}: warmup_steps must be a positive "
@@ -977,7 +994,11 @@ class LinearMPCController(BaseController):
             return False
         spec, src = self.spec, self.source
         idx = [spec.obs_index(n) for n in src.outputs]
-        y, u, dist = (np.asarray(data[k]) for k in ("y", "u", "d"))
+        # Fit on the second half: the first lets the plant settle from wherever the episode
+        # started (on EnergyPlus, the building's own warm-up state, East room near 27 °C),
+        # which otherwise biases the fit (TVR 0.14 against 0.045 on the official building).
+        first = len(data["y"]) // 2
+        y, u, dist = (np.asarray(data[k])[first:] for k in ("y", "u", "d"))
         if self.arx_disturbances is not None:
             dist = dist[:, list(self.arx_disturbances)]
         na, nb, nl = _orders(self)
@@ -986,13 +1007,14 @@ class LinearMPCController(BaseController):
                       disturbance_index=self.arx_disturbances)
         src.set_model(arx)
         # The last row is pushed by the regular update of this step.
-        src.seed_history(y[:-1, idx], u[:-1], np.asarray(data["d"])[:-1])
+        src.seed_history(y[:-1, idx], u[:-1], np.asarray(data["d"])[first:-1])
         self.arx = arx
         self._start()
         return True
 
     def _excite(self, obs, info, prev, step):
-        """Identification move: the PID baseline plus a dither, within bounds and rate limits.
+        """Identification move: safe exploration, or the PID baseline plus a dither, within
+        bounds and rate limits.
 
         The PID keeps the zone near its set point while the dither, a zero-mean random walk
         (``z ← 0.8 z + excitation · Δmax · U(-1, 1)`` per input), moves every input
@@ -1000,6 +1022,12 @@ class LinearMPCController(BaseController):
         action.
         """
         spec = self.spec
+        self.last_status = "warmup"
+        self.log.append({"step": step, "status": "warmup", "fallback": None, "slack": 0.0,
+                         "solve_ms": 0.0, "osqp_ms": float("nan"), "iterations": None,
+                         "cost": float("nan"), "bias": None})
+        if self._explorer is not None:
+            return np.asarray(self._explorer.act(obs, info), dtype=float)
         step_size = np.where(np.isfinite(spec.max_change), spec.max_change,
                              0.05 * self._input_scale)
         self._dither = 0.8 * self._dither + (self.rng.uniform(-1.0, 1.0, spec.n_act)
@@ -1008,10 +1036,6 @@ class LinearMPCController(BaseController):
                 else np.asarray(spec.nominal_action, float))
         lo = np.maximum(spec.low, prev - spec.max_change)
         hi = np.minimum(spec.high, prev + spec.max_change)
-        self.last_status = "warmup"
-        self.log.append({"step": step, "status": "warmup", "fallback": None, "slack": 0.0,
-                         "solve_ms": 0.0, "osqp_ms": float("nan"), "iterations": None,
-                         "cost": float("nan"), "bias": None})
         return np.clip(base + self._dither, lo, hi)
 
     def _warmup_length(self, nd):
@@ -1020,6 +1044,6 @@ class LinearMPCController(BaseController):
         na, nb, nl = _orders(self)
         ny = len(self.source.outputs)
         nd = nd if self.arx_disturbances is None else len(self.arx_disturbances)
-        return 10 * (ny * na + self.spec.n_act * nb + nd * nl + 1)
+        return 20 * (ny * na + self.spec.n_act * nb + nd * nl + 1)
 
 

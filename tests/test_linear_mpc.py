@@ -104,6 +104,8 @@ def test_options_are_checked():
         LinearMPCController(horizon=0)
     assert LinearMPCController(model_source="arx").needs_model is False
     assert LinearMPCController().needs_model is False             # "auto": ARX without one
+    with pytest.raises(ValueError, match="warmup must be 'safe-exploration' or 'dither'"):
+        LinearMPCController(warmup="prbs")
     env = plants.make("datacenter", days=1)
     with pytest.raises(ValueError, match="operating_point"):
         LinearMPCController(operating_point="somewhere").reset(env.plant_spec, env.model())
@@ -260,8 +262,12 @@ def test_arx_model_source_runs_on_energyplus():
 
 def test_plain_linear_mpc_identifies_arx_by_itself_on_energyplus():
     ctrl = LinearMPCController(warmup_steps=96, horizon=8)
-    _rollout("datacenter-eplus", ctrl, 2, **SF)
+    result = _rollout("datacenter-eplus", ctrl, 2, **SF)
     assert ctrl.source_kind == "arx" and ctrl.arx is not None
+    # the warm-up explores safely: both rooms inside the A1 envelope, inputs moving
+    warm = result.trajectory.iloc[:96]
+    assert warm[["T_west", "T_east"]].max().max() < 32.0
+    assert warm["F_west"].std() > 0.2 and warm["TS_west"].std() > 0.2
     ctrl2 = LinearMPCController(horizon=8)
     _rollout("datacenter", ctrl2, 0.25, **SF)
     assert ctrl2.source_kind == "linearization"

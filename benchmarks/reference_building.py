@@ -33,25 +33,13 @@ import pandas as pd                                # noqa: E402
 import plants                                      # noqa: E402
 import toolkit                                     # noqa: E402
 from plants.datacenter.eplus import engine_version  # noqa: E402
-from plants.datacenter.reference import load_official_example  # noqa: E402
+from plants.datacenter.reference import check_sequences, load_official_example  # noqa: E402
 from toolkit.reproduction import add_saving        # noqa: E402
 
 CITIES = ("SF", "Golden", "Chicago", "Sterling")
 PLANTS = ["datacenter", "datacenter-eplus"]
 CLASSICAL = {"rule-based": "rule-based", "pid": "pid", "linear-mpc": "linear-mpc",
              "constant 16C/7kgs": ("constant", {"action": (16.0, 16.0, 7.0, 7.0)})}
-
-
-def action_sequences(n: int, seed: int = 7) -> dict:
-    """The acceptance sequences of the reference-building check, each ``(n, 4)``."""
-    rng = np.random.default_rng(seed)
-    walk, a = np.empty((n, 4)), np.array([15.0, 15.0, 5.5, 5.5])
-    for k in range(n):
-        a = np.clip(a + rng.uniform(-0.5, 0.5, 4), [13.5, 13.5, 4.0, 4.0],
-                    [16.0, 16.0, 7.0, 7.0])
-        walk[k] = a
-    return {"16C/7kgs": np.tile([16.0, 16.0, 7.0, 7.0], (n, 1)),
-            "13.6C/4kgs": np.tile([13.6, 13.6, 4.0, 4.0], (n, 1)), "random walk": walk}
 
 
 def _play(env, actions) -> np.ndarray:
@@ -65,7 +53,7 @@ def run_replay(out: Path, days: int = 7) -> pd.DataFrame:
     official = load_official_example(engine_version())
     rows = []
     for city in CITIES:
-        for name, actions in action_sequences(days * 96).items():
+        for name, actions in check_sequences(days * 96).items():
             ours = _play(plants.make("datacenter-eplus", city=city, days=days), actions)
             ref = _play(plants.make("datacenter-eplus", city=city, days=days, model=official),
                         actions)

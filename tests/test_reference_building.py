@@ -11,23 +11,9 @@ import pytest
 
 import plants
 from plants.datacenter.eplus import engine_version
-from plants.datacenter.reference import load_official_example
+from plants.datacenter.reference import check_sequences, load_official_example
 
 DAYS = 7
-
-
-def _sequences(n):
-    """The three action sequences of the acceptance check, each ``(n, 4)``."""
-    rng = np.random.default_rng(7)
-    walk = np.empty((n, 4))
-    a = np.array([15.0, 15.0, 5.5, 5.5])
-    for k in range(n):       # bounded random walk around where the controllers operate
-        a = np.clip(a + rng.uniform(-1, 1, 4) * [0.5, 0.5, 0.5, 0.5],
-                    [13.5, 13.5, 4.0, 4.0], [16.0, 16.0, 7.0, 7.0])
-        walk[k] = a
-    return {"16C-7kgs": np.tile([16.0, 16.0, 7.0, 7.0], (n, 1)),
-            "13.6C-4kgs": np.tile([13.6, 13.6, 4.0, 4.0], (n, 1)),
-            "random-walk": walk}
 
 
 def _run(env, actions):
@@ -45,7 +31,7 @@ def official():
 @pytest.mark.parametrize("city", ["SF", "Chicago"])
 def test_default_building_simulates_like_the_official_example(official, city):
     n = DAYS * 96
-    for name, actions in _sequences(n).items():
+    for name, actions in check_sequences(n).items():
         ours = _run(plants.make("datacenter-eplus", city=city, days=DAYS), actions)
         ref = _run(plants.make("datacenter-eplus", city=city, days=DAYS, model=official),
                    actions)

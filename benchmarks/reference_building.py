@@ -9,8 +9,11 @@ skipped, so a stopped run resumes):
   from 1 January in every city: zone RMSE, total and HVAC power differences.
 - ``crossvalidate``: :func:`toolkit.crossvalidate` of the classical controllers, 7 days
   from 1 January in every city.
-- ``main``: ``rule-based`` (the building's own control), ``pid``, ``linear-mpc`` and ``mbrl``
-  after 65 learning days, scored on the next 28 days, on both plants, in SF and Chicago.
+- ``main``: ``rule-based`` (the building's own control), ``pid``, ``linear-mpc`` (the
+  linearisation on the embedded plant, ARX identified online on EnergyPlus), ``linear-mpc``
+  with an ARX model identified offline on a week of ``safe-exploration`` of the same plant,
+  and ``mbrl`` after 65 learning days, scored on the next 28 days, on both plants, in SF and
+  Chicago.
 
 Usage::
 
@@ -38,6 +41,7 @@ from toolkit.reproduction import add_saving        # noqa: E402
 
 CITIES = ("SF", "Golden", "Chicago", "Sterling")
 PLANTS = ["datacenter", "datacenter-eplus"]
+MAIN_CONTROLLERS = ("rule-based", "pid", "linear-mpc", "linear-mpc (ARX, offline)", "mbrl")
 CLASSICAL = {"rule-based": "rule-based", "pid": "pid", "linear-mpc": "linear-mpc",
              "constant 16C/7kgs": ("constant", {"action": (16.0, 16.0, 7.0, 7.0)})}
 
@@ -76,21 +80,35 @@ def run_crossvalidate(out: Path, executor, days: int = 7) -> pd.DataFrame:
     return cv.summary
 
 
-def run_main(out: Path, executor, plants_=PLANTS, names=("rule-based", "pid", "linear-mpc",
-                                                       "mbrl"),
-             train_days: int = 65, days: int = 28) -> pd.DataFrame:
+def identification_week(plant, city: str) -> pd.DataFrame:
+    """A week of ``safe-exploration`` on ``plant`` (days 30–36, inside the learning period,
+    seed 1): the identification data of the offline ARX linear MPC."""
+    scenario = toolkit.Scenario(city=city, start_day=30, days=7, seed=1)
+    return toolkit.rollout(plant, "safe-exploration", scenario).trajectory
+
+
+def run_main(out: Path, executor, plants_=PLANTS, names=MAIN_CONTROLLERS,
+             cities=("SF", "Chicago"), train_days: int = 65, days: int = 28,
+             mbrl_options=None) -> pd.DataFrame:
     from toolkit.reproduction import get_size
-    mbrl = ("mbrl", dict(get_size("medium").mbrl, init_steps=train_days * 96))
-    ctrls = {"rule-based": "rule-based", "pid": "pid", "linear-mpc": "linear-mpc",
-             "mbrl": mbrl}
-    ctrls = {name: ctrls[name] for name in names}
-    scenarios = [toolkit.Scenario(city=c, days=days, train_days=train_days)
-                 for c in ("SF", "Chicago")]
-    results = toolkit.compare(list(plants_), ctrls, scenarios, executor=executor)
-    results.save(out / "main")
-    table = add_saving(results.table)
+    mbrl = dict(get_size("medium").mbrl, init_steps=train_days * 96, **(mbrl_options or {}))
+    tables = []
+    for plant in plants_:
+        for city in cities:
+            ctrls = {"rule-based": "rule-based", "pid": "pid", "linear-mpc": "linear-mpc",
+                     "mbrl": ("mbrl", mbrl), "mbrl-dagger": ("mbrl-dagger", mbrl)}
+            if "linear-mpc (ARX, offline)" in names:
+                ctrls["linear-mpc (ARX, offline)"] = ("linear-mpc", {
+                    "model_source": "arx", "identification_data": identification_week(plant, city)})
+            ctrls = {name: ctrls[name] for name in names}
+            scenario = toolkit.Scenario(city=city, days=days, train_days=train_days)
+            results = toolkit.compare(plant, ctrls, [scenario], executor=executor)
+            results.save(out / f"main-{plant}-{city}")
+            tables.append(add_saving(results.table))
+    table = pd.concat(tables, ignore_index=True)
     cols = ["plant", "scenario", "controller", "daily_avg_power_kw", "hvac_energy_kwh", "tvr",
-            "saving_vs_rule_based_pct", "decision_ms_mean"]
+            "saving_vs_rule_based_pct", "decision_ms_mean", "learn_s",
+            "learn_envelope_violation", "learn_peak_temp"]
     return table[[c for c in cols if c in table]]
 
 
@@ -101,8 +119,13 @@ def main(argv=None) -> None:
     parser.add_argument("--out", default="results/reference-building")
     parser.add_argument("--plants", default=",".join(PLANTS),
                         help="plants of the main comparison (comma-separated)")
-    parser.add_argument("--controllers", default="rule-based,pid,linear-mpc,mbrl",
-                        help="controllers of the main comparison (comma-separated)")
+    parser.add_argument("--controllers", default=",".join(MAIN_CONTROLLERS),
+                        help="controllers of the main comparison (comma-separated; also "
+                             "mbrl-dagger)")
+    parser.add_argument("--cities", default="SF,Chicago",
+                        help="cities of the main comparison (comma-separated)")
+    parser.add_argument("--band-margin", type=float, default=None,
+                        help="mbrl's band_margin, °C (default: the controller's)")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -120,7 +143,9 @@ def main(argv=None) -> None:
         table = (run_replay(out) if part == "replay" else
                  run_crossvalidate(out, executor) if part == "crossvalidate" else
                  run_main(out, executor, args.plants.split(","),
-                          args.controllers.split(",")))
+                          args.controllers.split(","), args.cities.split(","),
+                          mbrl_options=None if args.band_margin is None
+                          else {"band_margin": args.band_margin}))
         table.to_csv(path, index=False)
         with pd.option_context("display.width", 200, "display.max_columns", 40):
             print(f"\n{part}:\n{table.round(3).to_string(index=False)}", flush=True)

@@ -41,7 +41,7 @@ from toolkit.reproduction import add_saving        # noqa: E402
 
 CITIES = ("SF", "Golden", "Chicago", "Sterling")
 PLANTS = ["datacenter", "datacenter-eplus"]
-MAIN_CONTROLLERS = ("rule-based", "pid", "linear-mpc", "linear-mpc (ARX, offline)", "mbrl")
+MAIN_CONTROLLERS = ("rule-based", "pid", "linear-mpc", "linear-mpc ARX-offline", "mbrl")
 CLASSICAL = {"rule-based": "rule-based", "pid": "pid", "linear-mpc": "linear-mpc",
              "constant 16C/7kgs": ("constant", {"action": (16.0, 16.0, 7.0, 7.0)})}
 
@@ -97,8 +97,8 @@ def run_main(out: Path, executor, plants_=PLANTS, names=MAIN_CONTROLLERS,
         for city in cities:
             ctrls = {"rule-based": "rule-based", "pid": "pid", "linear-mpc": "linear-mpc",
                      "mbrl": ("mbrl", mbrl), "mbrl-dagger": ("mbrl-dagger", mbrl)}
-            if "linear-mpc (ARX, offline)" in names:
-                ctrls["linear-mpc (ARX, offline)"] = ("linear-mpc", {
+            if "linear-mpc ARX-offline" in names:
+                ctrls["linear-mpc ARX-offline"] = ("linear-mpc", {
                     "model_source": "arx", "identification_data": identification_week(plant, city)})
             ctrls = {name: ctrls[name] for name in names}
             scenario = toolkit.Scenario(city=city, days=days, train_days=train_days)

@@ -186,7 +186,9 @@ def test_unreachable_band_is_absorbed_by_the_slack():
     env = plants.make("datacenter", days=0.1, city="SF")
     spec = dataclasses.replace(env.plant_spec,
                                comfort_band={"T_west": (5.0, 6.0), "T_east": (22.0, 25.0)},
-                               comfort_target={"T_west": 5.5, "T_east": 23.5})
+                               comfort_target={"T_west": 5.5, "T_east": 23.5},
+                               allowable_band={})   # the envelope must contain the band
+
     ctrl = NonlinearMPCController(horizon=6)
     actions = _drive(env, ctrl, 3, spec=spec)
     _assert_safe(spec, actions)

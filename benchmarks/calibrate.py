@@ -1,94 +1,126 @@
-"""Calibrate the embedded data-center model against EnergyPlus and report the fit.
+"""Calibrate the embedded data-center model against the official EnergyPlus building and report
+the replay acceptance per city.
 
 Reruns the whole procedure of :mod:`toolkit.calibration`:
 
-1. fit data: random safe actions (the paper's exploration) on ``datacenter-eplus`` for
-   ``--fit-days`` days in winter (1 January) and summer (day 180) in each of the paper's
-   four cities;
-2. least-squares fit of the uncertain parameters of the embedded ``datacenter`` plant;
-3. validation on a year of new random safe actions per city (other seed): daily-average-power
-   error and zone-temperature RMSE, against the targets of 5 % and 1 °C;
+1. reference data: every action sequence of :data:`toolkit.calibration.SEQUENCES` (the
+   building's own control, ``pid``, constants at 16 °C / 7 kg/s and 13.6 °C / 4 kg/s, a
+   bounded random walk in 13.5–16 °C and 4–7 kg/s) on ``datacenter-eplus`` (the official
+   example ``2ZoneDataCenterHVAC_wEconomizer``), ``--days`` days from each ``--starts`` day
+   in each of the paper's four cities;
+2. least-squares fit of the uncertain physical parameters on the ``--fit-cities`` runs (the
+   building's own control replayed as it applied), then of the building-control law's
+   parameters on those cities' own-control runs;
+3. replay of every run on the embedded plant (same actions, same disturbances): per city a
+   table of total and HVAC power error (%), zone RMSE (°C) and the gap between the two
+   plants' savings against the building's own control (points), against the targets of
+   2 %, 10 %, 0.5 °C and 2 points;
 4. with ``--write``, the fitted parameters become the embedded plant's defaults
    (``plants/data/datacenter_calibration.json``, with this provenance).
 
 Usage::
 
-    python benchmarks/calibrate.py                       # fit + year-long validation, report
+    python benchmarks/calibrate.py                       # fit + replay tables
     python benchmarks/calibrate.py --write               # ... and store the new defaults
-    python benchmarks/calibrate.py --fit-days 7 --validate-days 30     # a quicker look
+    python benchmarks/calibrate.py --starts 0 180 --cache /tmp/dc_cal   # winter and summer
 """
 from __future__ import annotations
 
 import argparse
 import datetime
+import pickle
 import time
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-import plants
 import toolkit
-from plants.datacenter import CALIBRATION_FILE, DataCenterParams
+from plants.datacenter import CALIBRATION_FILE
+from plants.datacenter.eplus import engine_version
 from toolkit import calibration as cal
 
 CITIES = ("SF", "Golden", "Chicago", "Sterling")
+REFERENCE = ("datacenter-eplus: the official EnergyPlus example "
+             "2ZoneDataCenterHVAC_wEconomizer (plants/datacenter/building.py)")
 
 
-def datasets(days: int, starts, seed: int, what: str):
-    spec = plants.plant_class("datacenter").plant_spec
+def reference_runs(cities, starts, days: int, seed: int, cache: Path | None):
+    """Every sequence on EnergyPlus for each city and start day (cached when asked)."""
     out = []
-    jobs = [(c, s) for c in CITIES for s in starts]
-    for city, start in tqdm(jobs, desc=f"EnergyPlus {what}", leave=False):
+    jobs = [(c, s, q) for s in starts for c in cities for q in cal.SEQUENCES]
+    for city, start, sequence in tqdm(jobs, desc="EnergyPlus runs", leave=False):
+        path = cache and cache / f"{city}_{start}_{sequence}_{days}d_s{seed}.pkl"
+        if path and path.exists():
+            out.append(pickle.loads(path.read_bytes()))
+            continue
         scenario = toolkit.Scenario(city=city, start_day=start, days=days, seed=seed)
-        actions = cal.random_safe_actions(spec, days * 96, np.random.default_rng(seed))
-        out.append(cal.collect("datacenter-eplus", scenario, actions))
+        data = cal.collect("datacenter-eplus", scenario, sequence=sequence)
+        if path:
+            path.write_bytes(pickle.dumps(data))
+        out.append(data)
     return out
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--fit-days", type=int, default=14, help="days per fit window")
-    parser.add_argument("--validate-days", type=int, default=365,
-                        help="days of validation per city (default: a year)")
-    parser.add_argument("--max-nfev", type=int, default=60, help="least-squares evaluations")
+    parser.add_argument("--days", type=int, default=7, help="days per run (default 7)")
+    parser.add_argument("--starts", type=int, nargs="+", default=[0],
+                        help="start days of the runs (default 0; e.g. 0 180)")
+    parser.add_argument("--fit-cities", nargs="+", default=["SF", "Chicago"], choices=CITIES,
+                        help="cities whose runs the fit uses (default SF Chicago)")
+    parser.add_argument("--seed", type=int, default=1, help="seed of loading and walk")
+    parser.add_argument("--max-nfev", type=int, default=40, help="least-squares evaluations")
+    parser.add_argument("--cache", type=Path, help="folder to keep the EnergyPlus runs in")
     parser.add_argument("--write", action="store_true",
                         help=f"store the fit as the embedded plant's defaults ({CALIBRATION_FILE})")
     args = parser.parse_args(argv)
     pd.set_option("display.width", 200)
     pd.set_option("display.max_columns", 20)
+    if args.cache:
+        args.cache.mkdir(parents=True, exist_ok=True)
 
     t0 = time.perf_counter()
-    fit_data = datasets(args.fit_days, (0, 180), seed=1, what="fit data")
-    validation = datasets(args.validate_days, (0,), seed=2, what="validation")
+    runs = reference_runs(CITIES, args.starts, args.days, args.seed, args.cache)
     t_data = time.perf_counter() - t0
+    fit_runs = [d for d in runs if d.scenario.city in args.fit_cities]
 
-    nominal = DataCenterParams()
     t0 = time.perf_counter()
-    fitted, multipliers = cal.fit(fit_data, base=nominal, max_nfev=args.max_nfev)
+    physics, physics_m, physics_bound = cal.fit(fit_runs, max_nfev=args.max_nfev)
+    fitted, control_m, control_bound = cal.fit(
+        [d for d in fit_runs if d.building_control], base=physics,
+        parameters=cal.CONTROL_FIT_PARAMETERS, max_nfev=args.max_nfev, control_law=True,
+        derivative_free=True)
     t_fit = time.perf_counter() - t0
+    multipliers = {**physics_m, **control_m}
+    on_bound = physics_bound + control_bound
 
     print(f"EnergyPlus data: {t_data:.0f} s; fit: {t_fit:.0f} s\n")
     print("fitted multipliers of the nominal parameters:")
     for key, value in multipliers.items():
-        print(f"  {key:<32} x {value:.3f}")
-    for label, params in (("nominal parameters", nominal), ("fitted parameters", fitted)):
-        print(f"\nvalidation ({args.validate_days} days of new random safe actions), {label}:")
-        report = cal.fit_report(params, validation)
-        print(report.round(3).to_string(index=False))
-    ok = bool(report["meets_target"].all())
-    print(f"\ntarget (|power error| <= 5 %, zone RMSE <= 1 °C in every city): "
-          f"{'PASS' if ok else 'FAIL'}")
+        flag = "   <- on a bound of the fit" if key in on_bound else ""
+        print(f"  {key:<32} x {value:.3f}{flag}")
+    table = cal.replay_table(fitted, runs)
+    targets = ", ".join(f"{k} {v:g}" for k, v in cal.REPLAY_TARGETS.items())
+    for city in CITIES:
+        role = "fit" if city in args.fit_cities else "validation"
+        print(f"\n{city} ({role}); targets: |{targets}|")
+        print(table[table["city"] == city].drop(columns="city").round(2).to_string(index=False))
+    print(f"\nrows meeting every target: {int(table['meets'].sum())} of {len(table)}")
     if args.write:
         provenance = {
             "date": datetime.date.today().isoformat(),
-            "command": "python benchmarks/calibrate.py --write",
-            "reference": "datacenter-eplus (EnergyPlus 25.2, plants/datacenter/simplified_building.py)",
-            "fit_data": f"random safe actions, {args.fit_days} days from days 0 and 180, "
-                        f"seed 1, cities {', '.join(CITIES)}",
+            "command": "python benchmarks/calibrate.py --write "
+                       f"--days {args.days} --starts {' '.join(map(str, args.starts))}",
+            "reference": REFERENCE,
+            "engine": engine_version(),
+            "fit_data": f"sequences {', '.join(cal.SEQUENCES)}; {args.days} days from days "
+                        f"{', '.join(map(str, args.starts))}; seed {args.seed}; cities "
+                        f"{', '.join(args.fit_cities)}",
+            "validation_cities": list(CITIES),
             "multipliers_of_nominal": multipliers,
-            "validation": report.round(4).to_dict(orient="records"),
+            "on_bound": on_bound,
+            "replay": table.round(4).to_dict(orient="records"),
         }
         path = cal.save_calibration(fitted, Path(CALIBRATION_FILE), provenance)
         print(f"wrote {path}")

@@ -16,7 +16,7 @@ def test_geometry_and_design_power_follow_the_energyplus_example():
 
 def test_ite_power_is_design_at_design_conditions_and_rises_with_inlet_temperature():
     p = DataCenterParams()
-    design = p.west.ite_design_power / p.ups_efficiency
+    design = p.west.ite_design_power * 1.1        # UPS losses: 10 % added, as in EnergyPlus
     assert ite_power(p, p.west, 1.0, 15.0) == pytest.approx(design, rel=1e-4)  # 0.06667·15
     assert ite_power(p, p.west, 1.0, 20.0) > ite_power(p, p.west, 1.0, 15.0)
     assert ite_power(p, p.west, 0.5, 15.0) < ite_power(p, p.west, 1.0, 15.0)
@@ -33,14 +33,17 @@ def test_exactly_96_steps_per_day_and_interval_average_observations():
     assert env.steps_per_day == 96 and env.n_steps == 192
 
 
-def test_free_cooling_in_cold_weather_costs_only_fan_power():
+def test_free_cooling_in_cold_weather_costs_fan_power_and_the_basin_heater():
     env = plants.make("datacenter", days=1)
     model = env.model()
     env.reset(seed=0, options={"state": model.x0, "disturbance": [0.0, -5.0, 0.8, 0.8]})
     obs, *_ = env.step(model.u0)
     from plants.datacenter import supply_fan_power
-    fans = sum(supply_fan_power(env.params, f) for f in model.u0[2:])
-    assert obs[4] == pytest.approx(fans, rel=1e-6)
+    from plants.datacenter.physics import applied_flow
+    p = env.params
+    fans = sum(supply_fan_power(p, z, applied_flow(p, z, f)) for z, f in zip(p.zones, model.u0[2:]))
+    basin = p.basin_heater_capacity * (p.basin_heater_setpoint - 0.0)
+    assert obs[4] == pytest.approx(fans + basin, rel=1e-6)
 
 
 def test_supply_below_set_point_when_the_zone_is_colder_than_it():

@@ -308,7 +308,7 @@ def test_reduced_order_observer_places_its_poles(plant):
 def test_data_center_heat_gain_is_estimated(estimator):
     """The estimator is told a CPU loading 0.1 lower than the truth: the missing IT heat
     appears as the additive heat gain of each zone, from the averaged zone temperatures."""
-    env = plants.make("datacenter", days=1, load_noise=0.0)
+    env = plants.make("datacenter", days=2, load_noise=0.0)
     m = env.model()
     spec = env.plant_spec
     est = make_estimator(estimator)
@@ -318,7 +318,7 @@ def test_data_center_heat_gain_is_estimated(estimator):
     told = lambda dist: dist - np.array([0.0, 0.0, 0.1, 0.1])
     est.initialize(obs, info["previous_action"], told(info["disturbance"]))
     u = np.array(m.u0)
-    for _ in range(96):                                   # a day: the mass is slow
+    for _ in range(192):        # two days: the calibrated mass is slow (time constants 10-14 h)
         d = info["disturbance"]
         obs, _, _, _, info = env.step(u)
         x_hat, load_hat = est.update(obs, info["previous_action"], told(d))

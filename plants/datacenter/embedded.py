@@ -8,7 +8,13 @@ coil on a chiller in the East, a variable-volume supply fan). The controller set
 supply-air temperature set point and supply-fan mass flow every 15 minutes.
 
 Each zone is two thermal capacities (zone air and internal mass) coupled to the supply air, the
-IT heat, the envelope and each other. For a given action and disturbance the zone equations are
+IT heat, the envelope and each other. Where the controllers operate it has the official
+building's structure: the fans' part-load curve with their autosized maxima (a larger request
+is capped, and ``info["applied_action"]`` reports the capped action), the supply plenum that
+warms the supply with heat from the zone, the East IT equipment's approach temperature and the
+West's recirculation, UPS losses added to the IT power, the chilled-water plant's pumps and
+tower and the tower's basin heater. ``step_building_control()`` runs the building's own
+control law (set-point manager and VAV boxes, :func:`.physics.building_control`). For a given action and disturbance the zone equations are
 affine in the state, so one control step is integrated *exactly* (matrix exponential of the 2×2
 system in closed form, with exact interval averages); the only nonlinearity, the supply air
 falling below its set point when even minimum-outdoor-air mixing is too cold, switches to
@@ -19,7 +25,7 @@ weather, loading, calendar, reward) in :mod:`.scenario`.
 """
 from __future__ import annotations
 
-import math
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
@@ -27,10 +33,10 @@ import numpy as np
 from ..base import StatePlant, reject_unknown_options
 from ..spec import PlantModel
 from .params import DataCenterParams
-from .physics import (_affine_zone, _apply_step, _equilibrium, _step_operator,
-                      _supply_reaches_setpoint, _SymbolicOps, _zone_rhs, hvac_power, ite_power,
-                      minimum_outdoor_air_supply, supply_air_temperature, zone_derivatives,
-                      zone_heat_rates)
+from .physics import (HEAT_FLOW_NAMES, _affine_zone, _apply_step, _equilibrium, _step_operator,
+                      _supply_reaches_setpoint, _SymbolicOps, _zone_rhs, applied_flow,
+                      building_control, hvac_power, minimum_outdoor_air_supply, plant_power,
+                      supply_air_temperature, zone_derivatives, zone_heat_rates)
 from .scenario import DATACENTER_SPEC, SCENARIO_OPTIONS, DataCenterScenario
 
 __all__ = ["DataCenterPlant"]
@@ -62,7 +68,9 @@ class DataCenterPlant(StatePlant):
         EnergyPlus example.
     params : DataCenterParams, optional
         Physical parameters; default :meth:`DataCenterParams.calibrated` (nominal values
-        documented on :class:`DataCenterParams`, fitted to EnergyPlus where uncertain).
+        documented on :class:`DataCenterParams`, fitted to EnergyPlus where uncertain). Their
+        ``site_pressure`` is set to the weather file's mean station pressure (it scales the
+        autosized fan maxima).
     repeat_weather : bool
         Let an episode run past the end of the weather file by repeating it from 1 January
         (multi-year studies on typical-year data, e.g. 65 learning days plus a scored year).
@@ -73,13 +81,16 @@ class DataCenterPlant(StatePlant):
     disturbance_names = DataCenterScenario.disturbance_names
     disturbance_units = DataCenterScenario.disturbance_units
     state_names = ("T_air_west", "T_mass_west", "T_air_east", "T_mass_east")
+    #: ``step_building_control()`` runs the official building's own control law
+    #: (:func:`~plants.datacenter.physics.building_control`).
+    has_building_control = True
 
     _OPTIONS = SCENARIO_OPTIONS + ("params",)
 
     def __init__(self, **options):
         reject_unknown_options("datacenter", options, self._OPTIONS)
-        self.params = options.get("params") or DataCenterParams.calibrated()
-        if not isinstance(self.params, DataCenterParams):
+        params = options.get("params") or DataCenterParams.calibrated()
+        if not isinstance(params, DataCenterParams):
             raise TypeError("params must be a DataCenterParams")
         super().__init__(days=options.get("days", 7.0), start_day=options.get("start_day", 0),
                          lookahead_steps=96)
@@ -87,6 +98,7 @@ class DataCenterPlant(StatePlant):
             **{k: v for k, v in options.items() if k in SCENARIO_OPTIONS},
             lookahead_steps=self.lookahead_steps)
         self.weather = self.scenario.weather
+        self.params = replace(params, site_pressure=float(np.mean(self.weather.pressure)))
         self._operators = {}    # cached exact-step operators, keyed by (zone, flow, branch, dt)
 
     def _draw_disturbances(self, rng):
@@ -98,7 +110,8 @@ class DataCenterPlant(StatePlant):
         u = self.plant_spec.nominal_action
         x = []
         for i, zone in enumerate(self.params.zones):
-            x += _equilibrium(self.params, zone, u[i], u[2 + i], d[0], d[2 + i])
+            flow = applied_flow(self.params, zone, u[2 + i])
+            x += _equilibrium(self.params, zone, u[i], flow, d[0], d[2 + i])
         return np.array(x)
 
     def _observe_initial(self):
@@ -110,36 +123,49 @@ class DataCenterPlant(StatePlant):
         p = self.params
         p_ite = p_hvac = 0.0
         for i, zone in enumerate(p.zones):
-            t_air = x[2 * i]
-            ts = supply_air_temperature(p, u[i], u[2 + i], t_air, d[0])
-            t_in = (1 - p.recirculation_fraction) * ts + p.recirculation_fraction * t_air
-            p_ite += ite_power(p, zone, d[2 + i], t_in) + zone.lights_power
-            p_hvac += hvac_power(p, zone, u[i], u[2 + i], t_air, d[0], d[1])
-        return np.array([d[0], x[0], x[2], p_ite, p_hvac])
+            t_air, flow = x[2 * i], applied_flow(p, zone, u[2 + i])
+            ts = supply_air_temperature(p, zone, u[i], flow, t_air, d[0])
+            rates = zone_heat_rates(p, zone, t_air, x[2 * i + 1], ts, flow, d[0], d[2 + i])
+            p_ite += rates[2] + rates[3]
+            p_hvac += hvac_power(p, zone, u[i], flow, t_air, d[0], d[1])
+        return np.array([d[0], x[0], x[2], p_ite, p_hvac + plant_power(p, d[0])])
 
     # ---------------------------------------------------------------------- physics
     def _advance(self, action, d):
+        """One step; ``action`` None runs the building's own control (:func:`building_control`,
+        plus its mean HVAC overhead :attr:`DataCenterParams.control_hvac_overhead`).
+
+        Flows above a fan's maximum are capped; ``applied_action`` in the extra info is the
+        action actually applied (set points °C, capped flows kg/s).
+        """
         p = self.params
         dt = self.plant_spec.control_interval
         # Plain floats: scalar numpy indexing would dominate the step time.
         t_out, t_dew, load_west, load_east = d.tolist()
         loads = (load_west, load_east)
         x = self._x.tolist()
-        action = action.tolist()
+        if action is None:
+            laws = [building_control(p, zone, x[2 * i], x[2 * i + 1], t_out, loads[i])
+                    for i, zone in enumerate(p.zones)]
+            action = [laws[0][0], laws[1][0], laws[0][1], laws[1][1]]
+            overhead = p.control_hvac_overhead
+        else:
+            action = action.tolist()
+            overhead = 0.0
+        flows = [applied_flow(p, zone, action[2 + i]) for i, zone in enumerate(p.zones)]
         new_x = [0.0] * 4
         avg_air = [0.0, 0.0]
-        p_ite = p_hvac = 0.0
-        totals = [0.0, 0.0, 0.0, 0.0]
+        p_ite, p_hvac = 0.0, plant_power(p, t_out) + overhead
+        totals = [0.0] * len(HEAT_FLOW_NAMES)
         for i, zone in enumerate(p.zones):
-            setpoint, flow, loading = action[i], action[2 + i], loads[i]
+            setpoint, flow, loading = action[i], flows[i], loads[i]
             state = (x[2 * i], x[2 * i + 1])
             end, avg, rates = self._zone_step(i, setpoint, flow, t_out, loading, state, dt)
             new_x[2 * i], new_x[2 * i + 1] = end
             avg_air[i] = avg[0]
             totals = [t + r for t, r in zip(totals, rates)]
-            p_ite += rates[1] + rates[2]
+            p_ite += rates[2] + rates[3]
             p_hvac += hvac_power(p, zone, setpoint, flow, avg[0], t_out, t_dew)
-        flows_total = dict(zip(("supply_air", "ite", "lights", "envelope"), totals))
         if not all(-60.0 < t < 120.0 for t in new_x):
             raise FloatingPointError(
                 f"datacenter: zone temperatures {new_x} (°C) left the physical range at step "
@@ -147,7 +173,8 @@ class DataCenterPlant(StatePlant):
         self._x = np.array(new_x)
         obs = np.array([t_out, avg_air[0], avg_air[1], p_ite, p_hvac])
         reward = self.scenario.reward(avg_air, p_ite + p_hvac)
-        return obs, reward, {"heat_flows": flows_total}
+        return obs, reward, {"heat_flows": dict(zip(HEAT_FLOW_NAMES, totals)),
+                             "applied_action": np.array([action[0], action[1], *flows])}
 
     def _zone_step(self, i, setpoint, flow, t_out, loading, state, dt):
         """Integrate zone ``i`` over ``dt`` s.
@@ -157,16 +184,16 @@ class DataCenterPlant(StatePlant):
         """
         p = self.params
         zone = p.zones[i]
-        reached = _supply_reaches_setpoint(p, setpoint, flow, state[0], t_out)
+        reached = _supply_reaches_setpoint(p, zone, setpoint, flow, state[0], t_out)
         end, avg = self._exact(i, setpoint, flow, t_out, loading, reached, state, dt)
-        if _supply_reaches_setpoint(p, setpoint, flow, end[0], t_out) == reached:
+        if _supply_reaches_setpoint(p, zone, setpoint, flow, end[0], t_out) == reached:
             return end, avg, self._average_rates(zone, setpoint, flow, t_out, loading, reached,
                                                  avg)
         # The supply branch switches within the step: resolve it with one-minute sub-steps.
         n_sub = int(round(dt / 60.0))
-        sums = [0.0] * 7
+        sums = [0.0] * (2 + len(HEAT_FLOW_NAMES) + 1)
         for _ in range(n_sub):
-            sub_reached = _supply_reaches_setpoint(p, setpoint, flow, state[0], t_out)
+            sub_reached = _supply_reaches_setpoint(p, zone, setpoint, flow, state[0], t_out)
             state, sub_avg = self._exact(i, setpoint, flow, t_out, loading, sub_reached, state,
                                          dt / n_sub)
             rates = self._average_rates(zone, setpoint, flow, t_out, loading, sub_reached,
@@ -178,7 +205,8 @@ class DataCenterPlant(StatePlant):
     def _average_rates(self, zone, setpoint, flow, t_out, loading, reached, avg):
         """Interval-average heat rates: affine in the state within a branch, so exact."""
         p = self.params
-        t_supply = setpoint if reached else minimum_outdoor_air_supply(p, flow, avg[0], t_out)
+        t_supply = (setpoint if reached
+                    else minimum_outdoor_air_supply(p, zone, flow, avg[0], t_out))
         return zone_heat_rates(p, zone, avg[0], avg[1], t_supply, flow, t_out, loading)
 
     def _exact(self, i, setpoint, flow, t_out, loading, reached, state, dt):
@@ -223,7 +251,8 @@ class DataCenterPlant(StatePlant):
             States ``[T_air_west, T_mass_west, T_air_east, T_mass_east]`` (°C), inputs as the
             action, disturbances ``[T_out (°C), T_dew (°C), L_west (-), L_east (-)]``, outputs
             as the observation; nominal point: 15 °C outdoors, CPU loading 0.8, 7 kg/s per
-            zone and the supply set point that holds 23.5 °C.
+            zone (at most 0.9 of a fan's maximum, so that the flow stays an input) and the
+            supply set point that holds 23.5 °C. A flow above a fan's maximum is capped.
         """
         if not np.isfinite(mismatch) or mismatch < 0:
             raise ValueError(f"mismatch must be a non-negative number, got {mismatch}")
@@ -235,13 +264,15 @@ class DataCenterPlant(StatePlant):
         d = ca.SX.sym("d", 4)
         ops = _SymbolicOps
         dx, y_ite, y_hvac = [], 0, 0
+        y_hvac = plant_power(p, d[0], ops)
         for i, zone in enumerate(p.zones):
-            ts = supply_air_temperature(p, u[i], u[2 + i], x[2 * i], d[0], ops)
+            flow = applied_flow(p, zone, u[2 + i], ops)
+            ts = supply_air_temperature(p, zone, u[i], flow, x[2 * i], d[0], ops)
             d_air, d_mass, flows = zone_derivatives(p, zone, x[2 * i], x[2 * i + 1], ts,
-                                                    u[2 + i], d[0], d[2 + i])
+                                                    flow, d[0], d[2 + i])
             dx += [d_air, d_mass]
             y_ite += flows["ite"] + zone.lights_power
-            y_hvac += hvac_power(p, zone, u[i], u[2 + i], x[2 * i], d[0], d[1], ops)
+            y_hvac += hvac_power(p, zone, u[i], flow, x[2 * i], d[0], d[1], ops)
         f = ca.Function("f", [x, u, d], [ca.vertcat(*dx)], ["x", "u", "d"], ["dx"])
         h = ca.Function("h", [x, u, d], [ca.vertcat(d[0], x[0], x[2], y_ite, y_hvac)],
                         ["x", "u", "d"], ["y"])
@@ -255,20 +286,22 @@ class DataCenterPlant(StatePlant):
                           measured_states=(0, 2))
 
     def _nominal_point(self, p: DataCenterParams):
-        """Equilibrium at 15 °C outdoors, loading 0.8 and 7 kg/s, holding 23.5 °C.
+        """Equilibrium at 15 °C outdoors, loading 0.8 and 7 kg/s (≤ 0.9 ṁ_max), holding 23.5 °C.
 
         The set point is found by bisection: the equilibrium zone temperature rises
         monotonically with it.
         """
         d0 = np.array([15.0, 8.0, 0.8, 0.8])
-        flow, target = 7.0, 23.5
+        target = 23.5
         u0, x0 = np.zeros(4), np.zeros(4)
         for i, zone in enumerate(p.zones):
+            request = min(7.0, 0.9 * p.max_flow(zone))
+            flow = applied_flow(p, zone, request)
             lo, hi = 0.0, target
             for _ in range(60):
                 mid = 0.5 * (lo + hi)
                 t_air, _ = _equilibrium(p, zone, mid, flow, d0[0], d0[2 + i])
                 lo, hi = (mid, hi) if t_air < target else (lo, mid)
-            u0[i], u0[2 + i] = 0.5 * (lo + hi), flow
+            u0[i], u0[2 + i] = 0.5 * (lo + hi), request
             x0[2 * i], x0[2 * i + 1] = _equilibrium(p, zone, u0[i], flow, d0[0], d0[2 + i])
         return x0, u0, d0

@@ -12,11 +12,12 @@ import math
 import casadi as ca
 import numpy as np
 
-from .params import DataCenterParams, ZoneParams
+from .params import SEA_LEVEL_PRESSURE, DataCenterParams, ZoneParams
 
-__all__ = ["cpu_loading_schedule", "supply_fan_power", "minimum_outdoor_air_supply",
-           "supply_air_temperature", "ite_power", "zone_heat_rates", "zone_derivatives",
-           "hvac_power"]
+__all__ = ["cpu_loading_schedule", "supply_fan_power", "fan_heat_rise",
+           "minimum_outdoor_air_supply", "supply_air_temperature", "plenum_outlet_temperature",
+           "ite_inlet_temperature", "ite_power", "zone_heat_rates", "zone_derivatives",
+           "hvac_power", "plant_power", "applied_flow", "building_control", "HEAT_FLOW_NAMES"]
 
 
 class _FloatOps:
@@ -52,29 +53,77 @@ def cpu_loading_schedule(hour_of_day):
     return np.select([h < 6.0, h < 8.0, h < 18.0], [0.5, 0.75, 1.0], 0.8)
 
 
-def supply_fan_power(p: DataCenterParams, flow):
-    """Supply-fan electric power with the cubic fan law, W, for mass flow ``flow`` (kg/s)."""
-    design = p.fan_pressure_rise * p.fan_design_flow / (p.air_density * p.fan_efficiency)
-    return design * (flow / p.fan_design_flow) ** 3
+def supply_fan_power(p: DataCenterParams, zone: ZoneParams, flow, ops=_FloatOps):
+    """Supply-fan electric power, W, on the fan's part-load curve.
+
+    Parameters
+    ----------
+    flow : float
+        Supply-air mass flow, kg/s; a flow above the fan's maximum
+        (:meth:`DataCenterParams.max_flow`) counts as the maximum, as EnergyPlus caps it.
+
+    Notes
+    -----
+    ``P = Δp·V_max/η · (c0 + c1·x + c2·x² + c3·x³)`` with ``x = ṁ/ṁ_max`` no smaller than
+    the curve's minimum flow fraction (the official ``Fan:VariableVolume`` model). The
+    volume flow ``V_max = ṁ_max/ρ_site`` uses the site's air density (``air_density`` scaled
+    by ``site_pressure``): at altitude the East fan's autosized volume carries less mass, the
+    West fan's autosized mass takes more volume (:meth:`DataCenterParams.max_flow`).
+    """
+    m_max = p.max_flow(zone)
+    x = ops.fmax(p.fan_min_flow_fraction, ops.fmin(flow, m_max) / m_max)
+    c = p.fan_curve
+    site_density = p.air_density * p.site_pressure / SEA_LEVEL_PRESSURE
+    design = p.fan_pressure_rise * m_max / (site_density * p.fan_efficiency)
+    return design * (c[0] + x * (c[1] + x * (c[2] + x * c[3])))
 
 
-def minimum_outdoor_air_supply(p: DataCenterParams, flow, t_zone, t_out):
+def fan_heat_rise(p: DataCenterParams, zone: ZoneParams, flow, ops=_FloatOps):
+    """Temperature rise of the supply air across its fan, K (the shaft power heats the air)."""
+    return p.fan_motor_efficiency * supply_fan_power(p, zone, flow, ops) / (flow * p.air_cp)
+
+
+def minimum_outdoor_air_supply(p: DataCenterParams, zone: ZoneParams, flow, t_zone, t_out,
+                               ops=_FloatOps):
     """Supply temperature with the economizer at minimum outdoor air and no cooling, °C.
 
     It is the warmest supply the loop can deliver: return air (at zone temperature) mixed with
     the minimum outdoor air, plus the supply fan's heat.
     """
     x = p.min_outdoor_air_fraction
-    return x * t_out + (1.0 - x) * t_zone + supply_fan_power(p, flow) / (flow * p.air_cp)
+    return x * t_out + (1.0 - x) * t_zone + fan_heat_rise(p, zone, flow, ops)
 
 
-def supply_air_temperature(p: DataCenterParams, setpoint, flow, t_zone, t_out, ops=_FloatOps):
-    """Temperature of the air delivered to a zone, °C.
+def supply_air_temperature(p: DataCenterParams, zone: ZoneParams, setpoint, flow, t_zone,
+                           t_out, ops=_FloatOps):
+    """Temperature of the air leaving a zone's loop (before its supply plenum), °C.
 
     Every component follows the common set point, so the supply reaches it unless even
     minimum-outdoor-air mixing is colder (there is no heating coil): then it is that mix.
     """
-    return ops.fmin(setpoint, minimum_outdoor_air_supply(p, flow, t_zone, t_out))
+    return ops.fmin(setpoint, minimum_outdoor_air_supply(p, zone, flow, t_zone, t_out, ops))
+
+
+def plenum_outlet_temperature(p: DataCenterParams, zone: ZoneParams, t_supply, flow, t_zone):
+    """Supply air reaching the zone after its supply plenum, °C.
+
+    The plenum (``AirLoopHVAC:SupplyPlenum``) is mixed air warmed by the zone through
+    ``plenum_ua``: ``(ṁ·cp·T_supply + UA·T_zone) / (ṁ·cp + UA)``; affine in both
+    temperatures for a given flow.
+    """
+    mcp = flow * p.air_cp
+    return (mcp * t_supply + zone.plenum_ua * t_zone) / (mcp + zone.plenum_ua)
+
+
+def ite_inlet_temperature(zone: ZoneParams, t_zone_supply, t_zone):
+    """IT inlet air temperature, °C: ``(1 - r)·T_supply + r·T_zone + approach``.
+
+    ``t_zone_supply`` is the supply reaching the zone (after the plenum). West: recirculated
+    zone air (``FlowFromSystem``, AdjustedSupply, r = 0.1); East: the supply plus its approach
+    (``FlowControlWithApproachTemperatures``, 2 K).
+    """
+    r = zone.recirculation_fraction
+    return (1.0 - r) * t_zone_supply + r * t_zone + zone.supply_approach
 
 
 def ite_power(p: DataCenterParams, zone: ZoneParams, loading, t_inlet):
@@ -86,28 +135,40 @@ def ite_power(p: DataCenterParams, zone: ZoneParams, loading, t_inlet):
         CPU loading fraction (-).
     t_inlet : float
         IT inlet air temperature, °C.
+
+    Notes
+    -----
+    The UPS losses are ``(1 - ups_efficiency)`` of the CPU and ITE fan power, added to it
+    (EnergyPlus ``ElectricEquipment:ITE:AirCooled``), not a division by the efficiency.
     """
     c = p.cpu_curve
     f = p.ite_fan_curve
     design = zone.ite_design_power
     cpu = p.cpu_fraction * design * (c[0] + c[1] * loading + c[2] * t_inlet)
     fans = (1.0 - p.cpu_fraction) * design * (f[0] + f[1] * loading + f[2] * t_inlet)
-    return (cpu + fans) / p.ups_efficiency
+    return (cpu + fans) * (2.0 - p.ups_efficiency)
 
 
 def zone_heat_rates(p: DataCenterParams, zone: ZoneParams, t_air, t_mass, t_supply, flow,
                     t_out, loading):
-    """Heat rates into a zone's air, W: ``(supply_air, ite, lights, envelope, to_mass)``.
+    """Heat rates into a zone's air, W: ``(supply_air, plenum, ite, lights, envelope, to_mass)``.
 
-    ``to_mass`` flows from the air into the internal mass. All are affine in the temperatures.
+    ``t_supply`` leaves the loop; the plenum warms it on the way, the share
+    ``plenum_zone_fraction`` of that heat taken from the zone (``plenum``, negative);
+    ``to_mass`` flows from the air into the internal mass. All are affine in the
+    temperatures for a given flow.
     """
-    r = p.recirculation_fraction
-    t_inlet = (1.0 - r) * t_supply + r * t_air
-    return (flow * p.air_cp * (t_supply - t_air),
-            ite_power(p, zone, loading, t_inlet),
+    t_zone_supply = plenum_outlet_temperature(p, zone, t_supply, flow, t_air)
+    mcp = flow * p.air_cp
+    return (mcp * (t_zone_supply - t_air),
+            zone.plenum_zone_fraction * mcp * (t_supply - t_zone_supply),
+            ite_power(p, zone, loading, ite_inlet_temperature(zone, t_zone_supply, t_air)),
             zone.lights_power,
             zone.envelope_ua * (t_out - t_air),
             zone.mass_conductance * (t_air - t_mass))
+
+
+HEAT_FLOW_NAMES = ("supply_air", "plenum", "ite", "lights", "envelope")
 
 
 def zone_derivatives(p: DataCenterParams, zone: ZoneParams, t_air, t_mass, t_supply, flow,
@@ -119,9 +180,9 @@ def zone_derivatives(p: DataCenterParams, zone: ZoneParams, t_air, t_mass, t_sup
     t_air, t_mass : float
         Zone air and internal-mass temperatures, °C.
     t_supply : float
-        Supply-air temperature (see :func:`supply_air_temperature`), °C.
+        Supply-air temperature leaving the loop (see :func:`supply_air_temperature`), °C.
     flow : float
-        Supply-air mass flow, kg/s.
+        Supply-air mass flow, kg/s, at most the fan's maximum.
     t_out : float
         Outdoor dry bulb, °C.
     loading : float
@@ -131,14 +192,12 @@ def zone_derivatives(p: DataCenterParams, zone: ZoneParams, t_air, t_mass, t_sup
     -------
     tuple
         ``(dT_air/dt, dT_mass/dt, heat_flows)`` with ``heat_flows`` mapping each heat source
-        into the zone (supply air, IT equipment, lights, envelope) to its rate in W.
+        into the zone (:data:`HEAT_FLOW_NAMES`) to its rate in W.
     """
-    supply, ite, lights, envelope, to_mass = zone_heat_rates(p, zone, t_air, t_mass, t_supply,
-                                                             flow, t_out, loading)
-    d_air = (supply + ite + lights + envelope - to_mass) / p.air_capacity(zone)
+    *rates, to_mass = zone_heat_rates(p, zone, t_air, t_mass, t_supply, flow, t_out, loading)
+    d_air = (sum(rates) - to_mass) / p.air_capacity(zone)
     d_mass = to_mass / zone.mass_capacity
-    flows = {"supply_air": supply, "ite": ite, "lights": lights, "envelope": envelope}
-    return d_air, d_mass, flows
+    return d_air, d_mass, dict(zip(HEAT_FLOW_NAMES, rates))
 
 
 def _cop(p: DataCenterParams, zone: ZoneParams, t_out, ops):
@@ -148,45 +207,147 @@ def _cop(p: DataCenterParams, zone: ZoneParams, t_out, ops):
 
 def hvac_power(p: DataCenterParams, zone: ZoneParams, setpoint, flow, t_zone, t_out, t_dew,
                ops=_FloatOps):
-    """Electric power of one zone's air loop, W: supply fan, evaporative coolers and coil.
+    """Electric power of one zone's air loop, W: fan, evaporative coolers, coil and its plant.
 
-    The economizer mixes outdoor and return air towards the set point less the fan heat; the
-    direct and then the indirect evaporative cooler (secondary air: outdoor) take the air
-    towards the wet bulb; the coil removes what is left above the set point.
+    The economizer (below its dry-bulb and dew-point limits) mixes outdoor and return air
+    towards the set point less the fan heat; the direct evaporative cooler (within its
+    outdoor dry- and wet-bulb window) takes the air towards its wet bulb; the indirect one
+    towards the outdoor wet bulb (wet, from its secondary dry-bulb minimum) or dry bulb (dry);
+    the coil removes what is left above the set point. A chilled-water loop's pumps and tower
+    (``chilled_water_power``) run whenever the set point is below what the economizer
+    delivers. The tower's basin heater is in :func:`plant_power`.
+
+    Parameters
+    ----------
+    flow : float
+        Supply-air mass flow, kg/s, at most the fan's maximum.
     """
-    fan = supply_fan_power(p, flow)
-    fan_heat = fan / (flow * p.air_cp)
+    fan = supply_fan_power(p, zone, flow, ops)
+    fan_heat = p.fan_motor_efficiency * fan / (flow * p.air_cp)
     x = p.min_outdoor_air_fraction
     mix_min = x * t_out + (1.0 - x) * t_zone
     target = setpoint - fan_heat
-    t_mix = ops.if_else(t_out < t_zone, ops.fmin(mix_min, ops.fmax(target, t_out)), mix_min)
+    economizer = (t_out < t_zone) * (t_out < zone.economizer_max_dry_bulb) \
+        * (t_dew < p.economizer_max_dew_point)
+    t_mix = ops.if_else(economizer, ops.fmin(mix_min, ops.fmax(target, t_out)), mix_min)
     t_fan = t_mix + fan_heat
     k = p.wet_bulb_depression_ratio
     wet_bulb_mixed = t_fan - k * ops.fmax(0.0, t_fan - t_dew)       # same moisture as outdoors
     wet_bulb_out = t_out - k * ops.fmax(0.0, t_out - t_dew)
-    t_dec = ops.fmin(t_fan, ops.fmax(setpoint, t_fan - p.dec_effectiveness
-                                     * (t_fan - wet_bulb_mixed)))
+    dec_on = (t_out >= p.dec_min_dry_bulb) * (t_out <= zone.dec_max_dry_bulb) \
+        * (wet_bulb_out <= zone.dec_max_wet_bulb)
+    t_dec = ops.if_else(dec_on, ops.fmin(t_fan, ops.fmax(setpoint, t_fan - p.dec_effectiveness
+                                                         * (t_fan - wet_bulb_mixed))), t_fan)
+    wet = (t_out >= zone.iec_min_secondary_dry_bulb) * (wet_bulb_out <= p.iec_max_wet_bulb)
+    secondary = ops.if_else(wet, wet_bulb_out, ops.if_else(
+        t_out <= zone.iec_max_dry_operation, t_out, t_dec))
     t_iec = ops.fmin(t_dec, ops.fmax(setpoint, t_dec - p.iec_effectiveness
-                                     * ops.fmax(0.0, t_dec - wet_bulb_out)))
+                                     * ops.fmax(0.0, t_dec - secondary)))
     evaporative = p.evaporative_power_ratio * flow * p.air_cp * (t_fan - t_iec)
     coil_load = flow * p.air_cp * ops.fmax(0.0, t_iec - setpoint)
     coil = coil_load / _cop(p, zone, t_out, ops) * (1.0 + zone.cooling_aux_fraction)
-    return fan + evaporative + coil
+    plant = ops.if_else(setpoint < t_fan, zone.chilled_water_power, 0.0)
+    return fan + evaporative + coil + plant
+
+
+def plant_power(p: DataCenterParams, t_out, ops=_FloatOps):
+    """Electric power shared by the loops, W: the cooling tower's basin heater.
+
+    ``basin_heater_capacity · max(0, basin_heater_setpoint - T_out)`` (part of EnergyPlus's
+    HVAC power in cold climates such as Chicago's).
+    """
+    return p.basin_heater_capacity * ops.fmax(0.0, p.basin_heater_setpoint - t_out)
+
+
+#: Half-width of the smoothed cap of :func:`applied_flow`, kg/s.
+FLOW_CAP_SMOOTHING = 0.1
+
+
+def applied_flow(p: DataCenterParams, zone: ZoneParams, flow, ops=_FloatOps):
+    """The mass flow a fan delivers for a request, kg/s: capped at its maximum.
+
+    EnergyPlus caps the request hard; here the cap is ``(a + b - sqrt((a - b)² + ε²)) / 2``
+    with ``ε`` = :data:`FLOW_CAP_SMOOTHING`, the same on floats and symbols: at most
+    ``ε/2`` = 0.05 kg/s below the hard cap (at the maximum itself), and a request just above
+    the maximum keeps a gradient, which a gradient-based controller needs to find its way
+    back (a hard cap's flat region would hold it there).
+    """
+    m_max = p.max_flow(zone)
+    diff = flow - m_max
+    return 0.5 * (flow + m_max - (diff * diff + FLOW_CAP_SMOOTHING ** 2) ** 0.5)
+
+
+def building_control(p: DataCenterParams, zone: ZoneParams, t_air, t_mass, t_out, loading):
+    """The official building's own control of one loop: ``(supply set point °C, flow kg/s)``.
+
+    The example's ``SetpointManager:SingleZone:Cooling`` (supply 12–18 °C) and VAV no-reheat
+    box (flow ``0.4·ṁ_max`` to ``ṁ_max``) hold the zone at its cooling set point
+    (:attr:`ZoneParams.control_setpoint`). Computed from the state at the start of the step
+    and held for the step, it aims at the heat balance of the zone air at the set point
+    ``T_c`` that also removes the present deviation in ``control_time_constant`` τ:
+    ``h(T_s, ṁ) = -C_air·(T_air - T_c)/τ``, where ``h`` is the net heat into the zone air at
+    ``T_air = T_c`` (:func:`zone_heat_rates`, with the IT heat at the resulting inlet).
+    As EnergyPlus does on this building, the box modulates the flow first with the supply at
+    its warmest (:attr:`ZoneParams.control_supply_max`, at most 18 °C), and the set-point
+    manager lowers the supply once the flow is at the fan's maximum: a flow at the bounds,
+    then a supply temperature clamped to 12–18 °C.
+    Floats only (the simulator's law; the casadi model has the actions as inputs).
+
+    Parameters
+    ----------
+    t_air, t_mass : float
+        Zone air and internal-mass temperatures, °C.
+    t_out : float
+        Outdoor dry bulb, °C.
+    loading : float
+        CPU loading fraction (-).
+
+    Returns
+    -------
+    tuple of float
+        Supply-air set point (°C) and supply-fan mass flow (kg/s).
+    """
+    t_c = zone.control_setpoint
+    ts_lo, ts_max = p.control_supply_range
+    ts_hi = min(max(zone.control_supply_max, ts_lo), ts_max)
+    m_max = p.max_flow(zone)
+    m_min = p.control_min_flow_fraction * m_max
+    target = -p.air_capacity(zone) * (t_air - t_c) / p.control_time_constant
+
+    def excess(setpoint, flow):         # net heat into the air at T_c beyond the target, W
+        t_supply = supply_air_temperature(p, zone, setpoint, flow, t_c, t_out)
+        *rates, to_mass = zone_heat_rates(p, zone, t_c, t_mass, t_supply, flow, t_out,
+                                          loading)
+        return sum(rates) - to_mass - target
+
+    if excess(ts_hi, m_min) <= 0.0:
+        return ts_hi, m_min
+    if excess(ts_hi, m_max) <= 0.0:
+        lo, hi = m_min, m_max           # excess falls with the flow: bisection
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if excess(ts_hi, mid) > 0.0 else (lo, mid)
+        return ts_hi, 0.5 * (lo + hi)
+    # Excess is affine in the set point while the loop reaches it (the coil can).
+    e_hi, e_lo = excess(ts_hi, m_max), excess(ts_lo, m_max)
+    if e_lo >= 0.0:
+        return ts_lo, m_max
+    return ts_hi - (ts_hi - ts_lo) * e_hi / (e_hi - e_lo), m_max
 
 
 # -------------------------------------------------------------- exact step of one zone
 
 
-def _supply_reaches_setpoint(p, setpoint, flow, t_air, t_out) -> bool:
+def _supply_reaches_setpoint(p, zone, setpoint, flow, t_air, t_out) -> bool:
     """True when the loop can deliver its set point (the usual branch of the supply model)."""
-    return setpoint <= minimum_outdoor_air_supply(p, flow, t_air, t_out)
+    return setpoint <= minimum_outdoor_air_supply(p, zone, flow, t_air, t_out)
 
 
 def _zone_rhs(p, zone, t_air, t_mass, setpoint, flow, t_out, loading, reached):
     """``(dT_air/dt, dT_mass/dt)`` in K/s with the supply branch fixed to ``reached``."""
-    t_supply = setpoint if reached else minimum_outdoor_air_supply(p, flow, t_air, t_out)
-    s, i, l, e, m = zone_heat_rates(p, zone, t_air, t_mass, t_supply, flow, t_out, loading)
-    return (s + i + l + e - m) / p.air_capacity(zone), m / zone.mass_capacity
+    t_supply = setpoint if reached else minimum_outdoor_air_supply(p, zone, flow, t_air, t_out)
+    *rates, m = zone_heat_rates(p, zone, t_air, t_mass, t_supply, flow, t_out, loading)
+    return (sum(rates) - m) / p.air_capacity(zone), m / zone.mass_capacity
 
 
 def _affine_zone(p, zone, setpoint, flow, t_out, loading, reached):

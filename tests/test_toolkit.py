@@ -277,3 +277,11 @@ def test_a_learner_learns_in_the_learning_days():
                           toolkit.Scenario(city="SF", days=1, train_days=1), progress=False)
     assert res.table.loc[0, "train_env_steps"] == 2 * 96
     assert res.table.loc[0, "steps"] == 2 * 96
+
+
+def test_cli_default_controllers_leave_out_those_a_plant_cannot_run():
+    from toolkit.cli import DEFAULT_CONTROLLERS, _default_controllers
+    assert _default_controllers("datacenter") == list(DEFAULT_CONTROLLERS)
+    eplus = _default_controllers("datacenter-eplus")
+    assert "linear-mpc" in eplus and "rule-based" in eplus
+    assert "lqr" not in eplus and "nonlinear-mpc" not in eplus

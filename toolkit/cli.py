@@ -47,9 +47,10 @@ def build_parser() -> argparse.ArgumentParser:
                       help="day of the year to start, 0 = 1 January (default 0)")
     cmp_.add_argument("--seeds", default="0",
                       help="comma-separated scenario seeds (default 0)")
-    cmp_.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS),
+    cmp_.add_argument("--controllers", default=None,
                       help="comma-separated controller names (default: "
-                      f"{','.join(DEFAULT_CONTROLLERS)})")
+                      f"{','.join(DEFAULT_CONTROLLERS)}, less those that need a plant model "
+                      "on a plant without one, such as datacenter-eplus)")
     cmp_.add_argument("--jobs", type=int, default=1,
                       help="worker processes; 1 runs in this process (default 1)")
     cmp_.add_argument("--out", default="results",
@@ -147,11 +148,25 @@ def _sweep(args) -> int:
     return 1 if results.errors else 0
 
 
+def _default_controllers(plant: str) -> list[str]:
+    """:data:`DEFAULT_CONTROLLERS` that can run on ``plant`` (LQR and the oracle need the
+    plant's equations; ``linear-mpc`` identifies an ARX model where there are none)."""
+    import controllers
+    import plants
+    if plants.plant_class(plant).has_model:
+        return list(DEFAULT_CONTROLLERS)
+    return [c for c in DEFAULT_CONTROLLERS
+            if not getattr(controllers.controller_class(c), "needs_model", False)]
+
+
 def _compare(args) -> int:
     import toolkit
 
     scenarios = _scenarios(args)
-    names = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if args.controllers is None:
+        names = _default_controllers(args.plant)
+    else:
+        names = [c.strip() for c in args.controllers.split(",") if c.strip()]
     executor = ProcessPoolExecutor(args.jobs) if args.jobs > 1 else None
     try:
         results = toolkit.compare(args.plant, names, scenarios, executor=executor,

@@ -4,10 +4,12 @@ Every variant is ``mbrl`` at the paper's size (K = 8192, H = 5, W = 20, hidden 3
 T = 7) with one or two options changed, on the same scenario: 65 learning days, then
 ``--days`` scored days (San Francisco by default), beside ``rule-based`` and ``pid``:
 
-- ``mbrl``: the toolkit's defaults (readout ``attention+last``, 65 days of random safe
-  exploration, uniform shooting, the paper's reward);
+- ``mbrl``: the toolkit's defaults (readout ``attention+last``, 65 days of
+  ``safe-exploration``, uniform shooting, the paper's reward);
 - ``paper readout``: the paper's attention-only readout;
 - ``pid data``: initial data from PID, as the paper's text describes;
+- ``random data``: the paper's random walk in the action space (the default before
+  ``safe-exploration``; it leaves the allowable envelope in most steps);
 - ``paper (pid data + paper readout)``: both;
 - ``cem``: the cross-entropy method instead of uniform shooting (3 rounds, same K);
 - ``ensemble``: three models, the worst member's return and violation;
@@ -36,6 +38,7 @@ VARIANTS = {
     "mbrl": {},
     "paper readout": {"readout": "attention"},
     "pid data": {"default": "pid"},
+    "random data": {"default": "random"},
     "paper (pid data + paper readout)": {"default": "pid", "readout": "attention"},
     "cem": {"sampler": "cem"},
     "ensemble": {"ensemble": 3, "pessimism": "worst"},

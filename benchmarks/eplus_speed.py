@@ -2,7 +2,8 @@
 
 Measured, each as the median of ``--repeats`` runs timed with ``time.perf_counter``:
 
-- *plain*: EnergyPlus alone on the building of :mod:`plants.datacenter.simplified_building`, prepared as the
+- *plain*: EnergyPlus alone on the default building (the official example,
+  :mod:`plants.datacenter.building`), prepared as the
   plant prepares it (:func:`plants.datacenter.eplus.prepare_model`: run period, no sizing
   periods, no output files), San Francisco weather, no callbacks and no requested variables.
   Timed: writing the model and the decompressed weather to a temporary folder, a new
@@ -55,7 +56,8 @@ import numpy as np
 
 import plants
 from plants.datacenter.eplus import prepare_model
-from plants.datacenter.simplified_building import build_epjson
+from plants.datacenter.building import build_official_epjson
+from plants.datacenter.eplus import engine_version
 
 TARGET_RATIO = 1.5
 RULE_BASED = np.array([16.0, 16.0, 7.0, 7.0])
@@ -85,7 +87,7 @@ def run_plain(days: int, epw_gz: str) -> None:
     work = Path(tempfile.mkdtemp(prefix="eplus-speed-"))
     try:
         model = work / "model.epJSON"
-        model.write_text(json.dumps(prepare_model(build_epjson(), 0, days)))
+        model.write_text(json.dumps(prepare_model(build_official_epjson(engine_version()), 0, days)))
         epw = work / "weather.epw"
         epw.write_bytes(gzip.decompress(Path(epw_gz).read_bytes()))
         state = api.state_manager.new_state()
@@ -158,7 +160,7 @@ def count_plain_system_timesteps(days: int, epw_gz: str) -> tuple[int, float]:
             count[0] += 1
     try:
         model = work / "model.epJSON"
-        model.write_text(json.dumps(prepare_model(build_epjson(), 0, days)))
+        model.write_text(json.dumps(prepare_model(build_official_epjson(engine_version()), 0, days)))
         epw = work / "weather.epw"
         epw.write_bytes(gzip.decompress(Path(epw_gz).read_bytes()))
         state = api.state_manager.new_state()

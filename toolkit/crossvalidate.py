@@ -60,19 +60,23 @@ class CrossValidation:
         table = table[(table["scenario"] == scenario) & (table["controller"] != self.baseline)]
         kinds = list(dict.fromkeys(zip(table["planned_on"], table["run_on"])))
         names = list(dict.fromkeys(table["controller"]))
-        fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(names), 3.6))
+        fig, ax = plt.subplots(figsize=(2.0 + 1.6 * len(names), 4.2))
         width = 0.8 / max(len(kinds), 1)
+        rows = table.set_index(["controller", "planned_on", "run_on"])
         for j, (planned, run) in enumerate(kinds):
-            rows = table.set_index(["controller", "planned_on", "run_on"])
             values = [rows["saving_pct"].get((n, planned, run), np.nan) for n in names]
+            tvr = [rows["tvr"].get((n, planned, run), np.nan) for n in names]
             label = f"on {run}" if planned == run else f"planned on {planned}, run on {run}"
-            ax.bar(np.arange(len(names)) + (j - (len(kinds) - 1) / 2) * width, values, width,
-                   label=label, hatch=None if planned == run else "//")
+            bars = ax.bar(np.arange(len(names)) + (j - (len(kinds) - 1) / 2) * width, values,
+                          width, label=label, hatch=None if planned == run else "//")
+            # Comfort next to energy: a saving bought with violations shows at a glance.
+            ax.bar_label(bars, [f"TVR\n{t:.2f}" for t in tvr], fontsize=6, padding=1)
         ax.axhline(0.0, color="k", lw=0.8)
         ax.set_xticks(np.arange(len(names)), names)
         ax.set_ylabel(f"saving vs {self.baseline} (%)")
         ax.set_title(f"cross-validation, {scenario}")
-        ax.legend(fontsize=8)
+        ax.margins(y=0.2)
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2)
         fig.tight_layout()
         return fig
 

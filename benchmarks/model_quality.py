@@ -4,7 +4,7 @@ Per city: ``--train-days`` days of random safe actions from ``--train-start`` (p
 days), a held-out test run of ``--test-days`` days right after it (or from ``--test-start``),
 one model per window length trained for ``--epochs`` epochs, scored by the mean open-loop
 ``--horizon``-step deviation (%) from every ``--stride``-th start of the test run
-(:func:`controllers.neural.quality.deviation_table`). Prints the table, a per-component
+(:func:`toolkit.model_quality.deviation_table`). Prints the table, a per-component
 breakdown with ``--details``, the wall time, and PASS/FAIL against the target: mean
 deviation below 20 % at W = 20 in every city (issue 5; the paper reports below 20 %).
 
@@ -62,7 +62,7 @@ def main(argv=None) -> int:
     import pandas as pd
     import torch
 
-    from controllers.neural.quality import deviation_table
+    from toolkit.model_quality import deviation_table
 
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()

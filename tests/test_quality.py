@@ -5,7 +5,8 @@ import pytest
 import torch
 
 from controllers.neural.dynamics import DynamicsModel, WindowDataset, train
-from controllers.neural.quality import deviation_percent, deviation_table, open_loop
+from controllers.neural.quality import deviation_percent, open_loop
+from toolkit.model_quality import deviation_table
 
 torch.set_num_threads(1)
 
@@ -206,7 +207,8 @@ TINY = dict(windows=(3, 5), horizon=8, train_days=2, test_days=1, epochs=1, hidd
 
 def test_exported_from_the_package():
     import controllers.neural as neural
-    assert neural.open_loop is open_loop and neural.deviation_table is deviation_table
+    import toolkit.model_quality as model_quality
+    assert neural.open_loop is open_loop and model_quality.deviation_table is deviation_table
 
 
 def test_deviation_table_shape_and_labels():

@@ -10,7 +10,7 @@ against environment steps for their method and PPO. Each of those is one functio
 - :func:`main_comparison`: every controller on the same scenarios of every city, the
   learners with a learning phase (``Scenario.train_days``) before the scored window;
 - :func:`deviation_table`: the H-step deviation table
-  (:func:`controllers.neural.quality.deviation_table` at this size);
+  (:func:`toolkit.model_quality.deviation_table` at this size);
 - :func:`hyperparameter_study`: ``mbrl`` with one of M, H, T changed at a time;
 - :func:`learning_curves` and :func:`sample_efficiency`: reward against environment steps
   for ``mbrl`` and ``ppo``, and how many fewer steps ``mbrl`` needs to reach PPO's final
@@ -63,7 +63,7 @@ class ReproductionSize:
     oracle : bool
         Whether the nonlinear-MPC oracle joins the main comparison (33 ms per decision).
     deviation : dict
-        Arguments of :func:`controllers.neural.quality.deviation_table`.
+        Arguments of :func:`toolkit.model_quality.deviation_table`.
     study : dict
         Values of each studied option: ``{"epochs": (...), "horizon": (...),
         "retrain_every_days": (...)}``.
@@ -226,7 +226,7 @@ def add_saving(table: pd.DataFrame, reference: str = "rule-based") -> pd.DataFra
 def deviation_table(size="quick", plant: str = "datacenter", progress: bool = True,
                     **overrides) -> pd.DataFrame:
     """The paper's H-step deviation table (% per window length and city) at ``size``."""
-    from controllers.neural.quality import deviation_table as table
+    from .model_quality import deviation_table as table
     args = dict(get_size(size).deviation, **overrides)
     return table(plant, progress=progress, **args)
 

@@ -11,7 +11,7 @@ from .dynamics import (DynamicsModel, Normalizer, TrainReport, WindowDataset, ma
                        resolve_device, train)
 from .shooting import PlanResult, RewardTerms, ShootingMPC
 from .ensemble import DynamicsEnsemble, combine_reports
-from .quality import deviation_percent, deviation_table, open_loop
+from .quality import deviation_percent, open_loop
 
 __all__ = ["DynamicsModel", "Normalizer", "TrainReport", "WindowDataset", "make_states",
            "resolve_device", "train", "ShootingMPC", "PlanResult", "RewardTerms",

@@ -685,7 +685,9 @@ class LinearMPCController(BaseController):
             if self.warmup == "safe-exploration" and spec.control_loops:
                 self._explorer = SafeExplorationController()
                 self._explorer.reset(spec, None, seed)
-            self._baseline = PIDController() if spec.control_loops else None
+            # The dither rides on PID (or the nominal action without control loops).
+            self._baseline = (PIDController() if spec.control_loops and self._explorer is None
+                              else None)
             if self._baseline is not None:
                 self._baseline.reset(spec, None, seed)
         self.arx = getattr(self.source, "arx", None)

@@ -132,7 +132,8 @@ def crossvalidate(controllers, scenarios: Iterable[Scenario] | Scenario | None =
 def _replay(closed: Results, plants: dict, scenarios, executor, progress) -> Results:
     """Each closed loop's actions replayed on every other plant, one comparison per target."""
     traj = closed.trajectories
-    spec_actions = [c for c in ("TS_west", "TS_east", "F_west", "F_east") if c in traj]
+    # The rollout writes each action next to its request (``<name>_req``), in spec order.
+    spec_actions = [c[:-len("_req")] for c in traj.columns if c.endswith("_req")]
     parts = []
     for target_name, target in plants.items():
         for scenario in scenarios:

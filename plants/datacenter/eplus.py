@@ -397,7 +397,7 @@ class _Simulation:
             if self.handles is None:
                 self._bind(state)
             if self.step < 0:
-                self.events.put(("obs", self._observation(self._read(state))))
+                self.events.put(("obs", self._read(state)))
             self.step += 1
             if self.step >= self.n_steps:
                 self.stopping.set()
@@ -452,12 +452,7 @@ class _Simulation:
             self._fail(EnergyPlusError(f"zone timestep {self.step} had no system timestep"),
                        state)
             return
-        self.events.put(("obs", self._observation(self.sums / self.hours)))
-
-    @staticmethod
-    def _observation(values: np.ndarray) -> np.ndarray:
-        """The interval averages of every observed variable (see :data:`_VARIABLES`)."""
-        return values.copy()
+        self.events.put(("obs", self.sums / self.hours))
 
     def _fail(self, exc: Exception, state) -> None:
         self.events.put(("error", exc if isinstance(exc, (EnergyPlusError, TimeoutError))

@@ -202,8 +202,8 @@ def run_callbacks_inline(days: int) -> dict:
         def put(self, item):
             Counter.n += 1
 
-    spent = {"predictor": 0.0, "system": 0.0, "zone": 0.0}
-    calls = {"predictor": 0, "system": 0, "zone": 0, "apply": 0}
+    spent = {"begin": 0.0, "predictor": 0.0, "system": 0.0, "zone": 0.0}
+    calls = {"begin": 0, "predictor": 0, "system": 0, "zone": 0}
 
     env = plants.make("datacenter-eplus", city="SF", days=days)
     # The disturbances reset(seed=0) draws (column 2: the CPU loading), without starting
@@ -222,12 +222,6 @@ def run_callbacks_inline(days: int) -> dict:
             calls[key] += 1
         return callback
 
-    apply = sim._apply
-
-    def counted_apply(state):
-        calls["apply"] += 1
-        apply(state)
-    sim._apply = counted_apply
     # The callbacks were registered in __init__ as bound methods; register timed wrappers
     # in a fresh state instead.
     sim.api.state_manager.delete_state(sim.state)
@@ -236,6 +230,8 @@ def run_callbacks_inline(days: int) -> dict:
     for name, key in dce._VARIABLES:
         sim.api.exchange.request_variable(sim.state, name, key)
     rt = sim.api.runtime
+    rt.callback_begin_zone_timestep_before_init_heat_balance(     # takes and writes the action
+        sim.state, timed_callback("begin", sim._on_zone_timestep_begin))
     rt.callback_after_predictor_after_hvac_managers(
         sim.state, timed_callback("predictor", sim._on_predictor))
     rt.callback_end_system_timestep_after_hvac_reporting(
@@ -308,8 +304,8 @@ def diagnose(days: int, epw_gz: str, plain: tuple, api: tuple) -> None:
     c_inline, c_cb = inline["cpu"], inline["callbacks"]
     print(f"the plant's callbacks on one thread, no queues: {inline['elapsed']:.2f} s wall, "
           f"{c_inline:.2f} s CPU = EnergyPlus {c_inline - c_cb:.2f} + callbacks {c_cb:.2f}; "
-          f"{calls['apply'] / steps:.2f} action writes (one per predictor call in the run "
-          "period) per zone timestep; all calls, sizing and warm-up included: "
+          f"{calls['begin'] / steps:.2f} zone-timestep starts (where the action is taken) per "
+          "zone timestep; all calls, sizing and warm-up included: "
           + ", ".join(f"{k} {calls[k]} ({spent[k]:.2f} s CPU)" for k in spent))
     c_plain, c_api = statistics.median(plain[1]), statistics.median(api[1])
     w_api = statistics.median(api[0])

@@ -80,29 +80,18 @@ def test_a_controller_that_raises_fails_only_its_own_rollouts(tmp_path, jobs):
 
 
 # ------------------------------------------------------------------------- a worker dies
-def test_a_worker_that_dies_is_reported_and_a_rerun_completes_its_rollout(tmp_path):
+def test_a_worker_that_dies_once_breaks_the_pool_and_every_rollout_still_finishes(tmp_path):
+    # The pool breaks and fails every rollout in flight; those run again, each in its own
+    # process, where the crash (which happens once) does not repeat.
     dies = DiesOnce(marker=str(tmp_path / "died"))
     grid = {"controllers": ["rule-based", "pid", dies], "scenarios": [DAY], "seeds": [0, 1]}
-    store = tmp_path / "store"
     with ProcessPoolExecutor(2) as pool:
-        first = toolkit.sweep(grid, store, executor=pool, progress=False, raise_on_error=False)
+        first = toolkit.sweep(grid, tmp_path / "store", executor=pool, progress=False)
     assert (tmp_path / "died").exists()                     # the worker did die
-    key = ("datacenter", "SF d0+1 s0", "dies-once")
-    assert key in first.errors
-    assert first.errors[key].startswith("BrokenProcessPool:")
-    assert "a worker process died" in first.errors[key] and "re-run retries" in first.errors[key]
-    stored = ResultStore(store).keys()
-    assert len(stored) + len(first.errors) == 6 and len(first.table) == len(stored)
-
-    plan = toolkit.Sweep(grid, store)
-    missing = plan.pending()
-    assert len(missing) == len(first.errors)
-    with ProcessPoolExecutor(2) as pool:
-        second = plan.run(executor=pool, progress=False)   # raises if anything fails again
-    assert sorted(plan.ran) == sorted(missing) and sorted(plan.reused) == sorted(stored)
-    assert second.errors == {} and len(second.table) == 6
+    assert first.errors == {} and len(first.table) == 6
+    assert len(ResultStore(tmp_path / "store")) == 6
     reference = toolkit.sweep(grid, tmp_path / "reference", progress=False)
-    assert_same_results(second, reference)
+    assert_same_results(first, reference)
 
 
 # -------------------------------------------------------------------------- a plant gives NaN

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from concurrent.futures import ProcessPoolExecutor
 
 import pandas as pd
 
@@ -59,7 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="embedded data center: 'ignore' (default, as EnergyPlus) or "
                       "'recirculate' (air the servers lack is zone air)")
     cmp_.add_argument("--jobs", type=int, default=1,
-                      help="worker processes; 1 runs in this process (default 1)")
+                      help="rollouts run at once, each in its own process, so one that crashes fails alone (default 1)")
     cmp_.add_argument("--out", default="results",
                       help="output directory for CSV and plots (default: results/)")
     cmp_.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -75,7 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="result store directory (default: results/)")
     run_on = swp.add_mutually_exclusive_group()
     run_on.add_argument("--jobs", type=int, default=1,
-                        help="local worker processes; 1 runs in this process (default 1)")
+                        help="rollouts run at once on this machine, each in its own process (default 1)")
     run_on.add_argument("--scheduler", default=None,
                         help="address of a dask scheduler to run on, e.g. tcp://10.0.0.5:8786 "
                         "(needs the dask extra)")
@@ -145,10 +144,9 @@ def _sweep(args) -> int:
             raise ValueError(f"cannot reach the dask scheduler at {args.scheduler}: "
                              f"{exc}") from None
         executor = client.get_executor()
-    elif args.jobs > 1:
-        executor = ProcessPoolExecutor(args.jobs)
     try:
-        results = plan.run(executor, progress=not args.no_progress, raise_on_error=False)
+        results = plan.run(executor, progress=not args.no_progress, raise_on_error=False,
+                           jobs=None if executor is not None else args.jobs)
     finally:
         if executor is not None:
             executor.shutdown()
@@ -202,13 +200,9 @@ def _compare(args) -> int:
         names = _default_controllers(args.plant)
     else:
         names = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    executor = ProcessPoolExecutor(args.jobs) if args.jobs > 1 else None
-    try:
-        results = toolkit.compare(args.plant, names, scenarios, executor=executor,
-                                  progress=not args.no_progress, raise_on_error=False)
-    finally:
-        if executor is not None:
-            executor.shutdown()
+    # Every rollout in its own process, also with --jobs 1: one that crashes fails alone.
+    results = toolkit.compare(args.plant, names, scenarios, jobs=args.jobs,
+                              progress=not args.no_progress, raise_on_error=False)
     _print_table(results)
     out = results.save(args.out)
     print(f"\nwrote {out}/kpis.csv, {out}/trajectories.csv.gz and {out}/comparison.png")

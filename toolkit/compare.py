@@ -23,8 +23,11 @@ import plants
 
 from . import metrics
 from .results import ID_COLUMNS, Results
+from .isolation import run_in_processes
 from .rollout import RolloutError, build_plant, rollout
 from .scenario import Scenario
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["compare", "RolloutTask", "run_task", "run_task_in_worker", "CompareError",
            "add_regret", "build_tasks", "execute", "assemble", "describe_error", "error_key"]
@@ -99,13 +102,13 @@ def run_task(task: RolloutTask, progress=None) -> tuple[dict, pd.DataFrame]:
     return row, traj
 
 
-def run_task_in_worker(task: RolloutTask) -> tuple[dict, pd.DataFrame]:
-    """:func:`run_task` as shipped to an executor's worker process.
+def run_task_in_worker(task: RolloutTask, progress=None) -> tuple[dict, pd.DataFrame]:
+    """:func:`run_task` as shipped to an executor's worker or a rollout's own process.
 
     Worker processes (a dask worker, a spawned pool process) often have no logging set up, so
     the progress lines that :func:`toolkit.rollout` logs for long rollouts would go nowhere;
     this gives the ``toolkit`` logger a stderr handler at INFO level there, unless the worker
-    already configured logging (a forked pool inherits its parent's handlers).
+    already configured logging (a forked process inherits its parent's handlers).
     """
     logger = logging.getLogger("toolkit")
     if not logger.handlers and not logging.getLogger().handlers:
@@ -114,16 +117,18 @@ def run_task_in_worker(task: RolloutTask) -> tuple[dict, pd.DataFrame]:
             "%(asctime)s %(name)s [pid %(process)d] %(levelname)s: %(message)s"))
         logger.addHandler(handler)
         logger.setLevel(logging.INFO)
-    return run_task(task)
+    return run_task(task, progress=progress)
+
+
+def describe_task_briefly(task: RolloutTask) -> str:
+    """The words that name a rollout in an error: controller, scenario, plant and seed."""
+    return (f"rollout {task.label!r} on {task.scenario.name} (plant {_plant_name(task.plant)}, "
+            f"seed {task.scenario.seed})")
 
 
 def describe_error(error: BaseException) -> str:
-    """One line for ``Results.errors``: the exception, and what to do when a worker died."""
-    text = f"{type(error).__name__}: {error}"
-    if isinstance(error, BrokenProcessPool):
-        text += (" (a worker process died: a crash, os._exit or the out-of-memory killer; "
-                 "the rollout did not finish and a re-run retries it)")
-    return text
+    """One line for ``Results.errors``: the exception's type and message."""
+    return f"{type(error).__name__}: {error}"
 
 
 def _controller_entries(ctrls) -> list[tuple[str, Any, dict]]:
@@ -231,24 +236,37 @@ def build_tasks(plant, controllers, scenarios) -> list[RolloutTask]:
 
 def execute(tasks: list[RolloutTask], executor: Executor | None,
             on_done: Callable[[int, tuple | None, BaseException | None], Any],
-            step_progress: Callable[[int], Any] | None = None) -> None:
+            step_progress: Callable[[int], Any] | None = None, jobs: int | None = None) -> None:
     """Run ``tasks`` and call ``on_done(index, outcome, error)`` as each one finishes.
 
     Parameters
     ----------
     tasks : list of RolloutTask
     executor : concurrent.futures.Executor or None
-        None runs the tasks one after the other in this process; there only a
-        :class:`~toolkit.rollout.RolloutError` counts as the task's failure (anything else is a
-        bug and propagates). On an executor every exception of a task is its failure, including
-        a worker that died (``BrokenProcessPool``) or a task that could not be pickled.
+        None runs the tasks in this process, or with ``jobs`` in child processes. On an
+        executor every exception of a task is its failure. When a worker dies, a process pool
+        breaks and fails every task in flight or pending with ``BrokenProcessPool``; those
+        tasks are then run again, each in its own process (:mod:`toolkit.isolation`), so only
+        the culprit fails, with an error that says how its process ended.
     on_done : callable
         ``on_done(index, (row, trajectory), None)`` after a success,
         ``on_done(index, None, exception)`` after a failure; called in this process, in
         completion order.
     step_progress : callable, optional
-        Passed to :func:`toolkit.rollout` as ``progress`` when running in this process.
+        Called with finished simulated steps, when the tasks run in this process or with
+        ``jobs``.
+    jobs : int, optional
+        Without an executor: run every task in its own child process, this many at a time,
+        so a rollout whose process dies fails alone (every exception is then its task's
+        failure). Without either, only a :class:`~toolkit.rollout.RolloutError` is a task's
+        failure; anything else is a bug and propagates.
     """
+    if executor is not None and jobs is not None:
+        raise ValueError("give either an executor or jobs, not both")
+    if jobs is not None:
+        run_in_processes(tasks, run_task_in_worker, jobs, on_done, describe_task_briefly,
+                         step_progress=step_progress)
+        return
     if executor is None:
         for i, task in enumerate(tasks):
             try:
@@ -259,13 +277,25 @@ def execute(tasks: list[RolloutTask], executor: Executor | None,
                 on_done(i, outcome, None)
         return
     futures = {executor.submit(run_task_in_worker, task): i for i, task in enumerate(tasks)}
+    broken = []                        # tasks failed by a worker's death, maybe not their own
     for future in as_completed(futures):
         try:
             outcome = future.result()
-        except Exception as exc:       # a failed rollout, or a worker that died
+        except BrokenProcessPool:
+            broken.append(futures[future])
+        except Exception as exc:       # a failed rollout
             on_done(futures[future], None, exc)
         else:
             on_done(futures[future], outcome, None)
+    if broken:
+        broken.sort()
+        logger.warning("a worker process died and broke the pool, failing %d rollouts; "
+                       "running them again, each in its own process", len(broken))
+        # The pool's size is private to it; it bounds how many processes the user allowed.
+        workers = max(1, int(getattr(executor, "_max_workers", 1) or 1))
+        run_in_processes([tasks[i] for i in broken], run_task_in_worker, workers,
+                         lambda j, outcome, error: on_done(broken[j], outcome, error),
+                         describe_task_briefly)
 
 
 def error_key(task: RolloutTask) -> tuple[str, str, str]:
@@ -307,7 +337,7 @@ def assemble(tasks: list[RolloutTask], outcomes: Mapping[int, tuple], errors: Ma
 def compare(plant="datacenter", controllers=("rule-based", "pid"),
             scenarios: Iterable[Scenario] | Scenario | None = None,
             executor: Executor | None = None, progress: bool = True,
-            raise_on_error: bool = True) -> Results:
+            raise_on_error: bool = True, jobs: int | None = None) -> Results:
     """Run every controller on every scenario of one or more plants and score them alike.
 
     Parameters
@@ -332,17 +362,24 @@ def compare(plant="datacenter", controllers=("rule-based", "pid"),
         picklable :class:`RolloutTask` (plant name or factory, controller name and options or
         a controller object to copy, scenario); a controller given by name is built inside the
         worker. The results are those of the sequential run: every random draw is seeded by
-        the scenario.
+        the scenario. A worker that dies fails only its own rollout (see :func:`execute`).
     progress : bool
         Show a tqdm progress bar (in simulated steps when they are known).
     raise_on_error : bool
         When a rollout fails, finish the others and then raise :class:`CompareError`
         (carrying the partial results); with False, record it in ``Results.errors``.
+    jobs : int, optional
+        Instead of an executor: run each rollout in its own child process of this machine,
+        ``jobs`` at a time (what ``toolkit compare --jobs`` does). A rollout whose process
+        dies (a segfault, ``os._exit``, the out-of-memory killer) then fails alone, with an
+        error that names it and says how its process ended.
 
     Returns
     -------
     Results
     """
+    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
+        raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
     tasks = build_tasks(plant, controllers, scenarios)
     steps = [_steps_of(t.plant, t.scenario) for t in tasks]
     in_steps = all(n is not None for n in steps)
@@ -355,11 +392,12 @@ def compare(plant="datacenter", controllers=("rule-based", "pid"),
             outcomes[i] = outcome
         else:
             errors[error_key(tasks[i])] = describe_error(error)
-        if executor is not None or not in_steps:   # in this process, rollout() ticks steps
+        if executor is not None or not in_steps:   # otherwise rollout() ticks steps
             bar.update(steps[i] if in_steps else 1)
 
     try:
-        execute(tasks, executor, on_done, step_progress=bar.update if in_steps else None)
+        execute(tasks, executor, on_done, step_progress=bar.update if in_steps else None,
+                jobs=jobs)
     finally:
         bar.close()
     return assemble(tasks, outcomes, errors, raise_on_error)

@@ -319,7 +319,7 @@ class Sweep:
         return [k for k in self.keys if k not in self.store]
 
     def run(self, executor: Executor | None = None, progress: bool = True,
-            raise_on_error: bool = True) -> Results:
+            raise_on_error: bool = True, jobs: int | None = None) -> Results:
         """Run the missing rollouts, storing each as it finishes; return every result.
 
         Parameters
@@ -327,7 +327,8 @@ class Sweep:
         executor : concurrent.futures.Executor, optional
             As for :func:`toolkit.compare`: default in this process, or a
             ``ProcessPoolExecutor``, or ``dask.distributed.Client(address).get_executor()``.
-            The store is written by this process only, so workers need no access to it.
+            The store is written by this process only, so workers need no access to it. A
+            worker that dies fails only its own rollout.
         progress : bool
             Show one tqdm bar: rollouts done of the total (stored ones count as done), and
             the time left at the current rate.
@@ -336,6 +337,10 @@ class Sweep:
             :class:`~toolkit.compare.CompareError` carrying the results; with False, record
             failures in ``Results.errors``. Either way failed rollouts are not stored, so a
             re-run retries them.
+        jobs : int, optional
+            Instead of an executor: each rollout in its own child process, ``jobs`` at a
+            time (what ``toolkit sweep --jobs`` does), so a rollout whose process dies fails
+            alone.
 
         Returns
         -------
@@ -366,7 +371,7 @@ class Sweep:
             bar.update(1)
 
         try:
-            execute([self.tasks[i] for i in todo], executor, on_done)
+            execute([self.tasks[i] for i in todo], executor, on_done, jobs=jobs)
         finally:
             bar.close()
         outcomes = {i: (self.store.record(k)["row"], self.store.trajectory(k))
@@ -378,11 +383,11 @@ class Sweep:
 
 def sweep(grid: Mapping, store="results", *, executor: Executor | None = None,
           progress: bool = True, raise_on_error: bool = True,
-          code_version: str | None = None) -> Results:
+          code_version: str | None = None, jobs: int | None = None) -> Results:
     """Run a grid of rollouts into a result store, skipping those already there.
 
     ``toolkit.sweep(grid, store)`` is ``Sweep(grid, store, code_version).run(executor,
-    progress, raise_on_error)``; see :class:`Sweep` for the parameters and the module
+    progress, raise_on_error, jobs)``; see :class:`Sweep` for the parameters and the module
     docstring for the grid.
 
     Returns
@@ -396,4 +401,4 @@ def sweep(grid: Mapping, store="results", *, executor: Executor | None = None,
     ...         "scenarios": [{"city": "SF", "days": 1}], "seeds": [0, 1]}
     >>> results = toolkit.sweep(grid, store="results/")          # doctest: +SKIP
     """
-    return Sweep(grid, store, code_version).run(executor, progress, raise_on_error)
+    return Sweep(grid, store, code_version).run(executor, progress, raise_on_error, jobs)

@@ -4,6 +4,7 @@ The faults are real: ``os._exit`` and a segfault (a read of address 0 through ct
 controller that kills its process on one chosen scenario seed only.
 """
 import ctypes
+import faulthandler
 import os
 from concurrent.futures import ProcessPoolExecutor
 
@@ -28,6 +29,7 @@ class KillsItsProcess(RuleBasedController):
     def reset(self, spec, model=None, seed=None):
         if seed == DOOMED_SEED:
             if self.how == "segfault":
+                faulthandler.disable()          # pytest's traceback dump would be noise here
                 ctypes.string_at(0)
             if self.how == "raise":
                 raise RuntimeError("a bug in the controller")

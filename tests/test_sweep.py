@@ -201,6 +201,7 @@ def test_sweep_stores_every_rollout_and_a_rerun_runs_nothing(tmp_path):
     assert_same_results(first, second)
     loaded = toolkit.Results.load(tmp_path / "store")          # a store, read as Results
     order = first.table.sort_values(["plant", "scenario", "controller"]).index
+    assert set(loaded.table.pop("code_version")) == {plan.code_version}
     pd.testing.assert_frame_equal(loaded.table, first.table.loc[order].reset_index(drop=True))
     assert len(loaded.trajectories) == 6 * 96
 
@@ -222,7 +223,7 @@ def test_store_round_trips_a_trajectory_bit_for_bit(tmp_path):
     row = {"plant": "p", "scenario": "s", "controller": "c", "pue": float("nan"), "n": 3}
     store.put("0" * 32, {"what": "test"}, "v", row, traj)
     pd.testing.assert_frame_equal(store.trajectory("0" * 32), traj, check_exact=True)
-    back = store.record("0" * 32)["row"]
+    back = store.row("0" * 32)
     assert np.isnan(back.pop("pue")) and back == {k: v for k, v in row.items() if k != "pue"}
     with pytest.raises(TypeError, match="neither numbers nor strings"):
         store.put("1" * 32, {}, "v", row, pd.DataFrame({"obj": [object()]}))
@@ -257,13 +258,14 @@ def test_store_refuses_other_directories_and_formats(tmp_path):
         ResultStore(tmp_path)
 
 
-def test_results_from_a_store_with_two_code_versions_asks_which(tmp_path):
+def test_results_from_a_store_with_two_code_versions_tell_them_apart(tmp_path):
     small = {"controllers": ["rule-based"], "scenarios": [DAY]}
     toolkit.sweep(small, tmp_path, progress=False, code_version="old")
     toolkit.sweep(small, tmp_path, progress=False, code_version="new")
     assert ResultStore(tmp_path).code_versions() == {"old": 1, "new": 1}
-    with pytest.raises(ValueError, match=r"several code versions \['new', 'old'\]"):
-        toolkit.Results.from_store(tmp_path)
+    both = toolkit.Results.load(tmp_path)
+    assert list(both.table["code_version"]) == ["new", "old"]
+    assert list(both.trajectories.groupby("code_version").size()) == [96, 96]
     one = toolkit.Results.from_store(tmp_path, code_version="new", trajectories=False)
     assert list(one.table["controller"]) == ["rule-based"] and one.trajectories.empty
 

@@ -165,14 +165,17 @@ def add_regret(table: pd.DataFrame) -> pd.DataFrame:
 
     ``regret_vs_oracle``: extra energy over the oracle's, % of the oracle's energy;
     ``comfort_regret_kh``: extra comfort violation over the oracle's, K·h. Rows without an
-    oracle in their (plant, scenario) get NaN; the oracle itself gets 0.
+    oracle in their (plant, scenario) get NaN; the oracle itself gets 0. With a
+    ``code_version`` column (results read from a store), an oracle counts only for rows of
+    its own code version.
     """
     table = table.copy()
     table["regret_vs_oracle"] = float("nan")
     table["comfort_regret_kh"] = float("nan")
     if "is_oracle" not in table or not table["is_oracle"].any():
         return table
-    for (plant, scenario), group in table.groupby(["plant", "scenario"]):
+    by = ["plant", "scenario"] + (["code_version"] if "code_version" in table else [])
+    for _, group in table.groupby(by):
         oracle = group[group["is_oracle"]]
         if oracle.empty:
             continue

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -171,45 +172,58 @@ class Results:
 
     @classmethod
     def from_store(cls, store, code_version: str | None = None,
-                   trajectories: bool = True) -> "Results":
-        """Every rollout in a sweep's result store (see :mod:`toolkit.store`).
+                   trajectories: bool = True, damaged: str = "raise") -> "Results":
+        """Every rollout in a sweep's result store (see :mod:`toolkit.store`), verified.
 
         Parameters
         ----------
         store : str, path or ResultStore
             The store's directory.
         code_version : str, optional
-            Only rollouts of this code version. Needed when the store holds the same
-            rollout from several versions of the code (an error names them).
+            Only rollouts of this code version; by default all, told apart by the table's
+            ``code_version`` column.
         trajectories : bool
             Read the trajectories too (False reads only the small JSON records: the table).
+        damaged : {"raise", "skip"}
+            What to do with damaged files (:meth:`~toolkit.store.ResultStore.problems`):
+            raise :class:`~toolkit.store.StoreDamaged` naming every one, or leave those
+            rollouts out with a warning that names them.
 
         Returns
         -------
         Results
-            Rows sorted by plant, scenario and controller, with the regret columns; no errors
-            (failed rollouts are not stored).
+            Rows sorted by plant, scenario, controller and code version, with the regret
+            columns (an oracle counts for rows of its own code version); no errors (failed
+            rollouts are not stored).
         """
         from .compare import add_regret
-        from .store import ResultStore
+        from .store import ResultStore, StoreDamaged
 
+        if damaged not in ("raise", "skip"):
+            raise ValueError(f"damaged must be 'raise' or 'skip', got {damaged!r}")
         store = store if isinstance(store, ResultStore) else ResultStore(store, create=False)
+        found = store.damaged()
+        if found and damaged == "raise":
+            raise StoreDamaged(store, found)
+        if found:
+            warnings.warn(str(StoreDamaged(store, found)), stacklevel=2)
         keys, rows = [], []
         for key in store.keys():
+            if key in found:
+                continue
             record = store.record(key)
             if code_version is None or record["code_version"] == code_version:
                 keys.append(key)
-                rows.append(record["row"])
+                rows.append({**store.row(key), "code_version": record["code_version"]})
         table = pd.DataFrame(rows, columns=None if rows else ID_COLUMNS)
-        repeated = table.duplicated(ID_COLUMNS, keep=False)
-        if repeated.any():
-            versions = sorted({store.record(k)["code_version"]
-                               for k, r in zip(keys, repeated) if r})
-            raise ValueError(f"the store {store.path} holds some rollouts from several code "
-                             f"versions {versions}; choose one with code_version=")
-        order = table.sort_values(ID_COLUMNS, kind="stable").index if rows else []
+        order = (table.sort_values(ID_COLUMNS + ["code_version"], kind="stable").index
+                 if rows else [])
         table = table.loc[order].reset_index(drop=True)
         if rows:
             table = add_regret(table)
-        trajs = [store.trajectory(keys[i]) for i in order] if trajectories else []
+        trajs = []
+        for i in order if trajectories else []:
+            trajectory = store.trajectory(keys[i])
+            trajectory.insert(3, "code_version", table.loc[len(trajs), "code_version"])
+            trajs.append(trajectory)
         return cls(table, pd.concat(trajs, ignore_index=True) if trajs else pd.DataFrame())

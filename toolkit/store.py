@@ -31,6 +31,13 @@ Why this format:
   as long as the rollout itself, and Parquet would add pyarrow to the dependencies. Pickle
   was not used: it ties the store to library versions and runs code when loaded.
 
+- **Files that vouch for themselves.** A record carries the SHA-256 of its trajectory file
+  and of its own content, and its key is the hash of its own task, so a truncated, edited or
+  swapped file is found (:meth:`ResultStore.problems`) instead of loading with wrong data.
+  :meth:`~toolkit.results.Results.from_store` names every damaged file; a sweep moves them to
+  ``damaged/`` and runs those rollouts again. Records are strict JSON: a missing value (a
+  NaN KPI) is ``null``.
+
 Failed rollouts are not stored: a re-run of the sweep tries them again.
 """
 from __future__ import annotations
@@ -38,12 +45,14 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import io
 import json
 import os
 import pickle
 import platform
 import re
 import tempfile
+import zipfile
 from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
@@ -52,12 +61,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-__all__ = ["ResultStore", "is_store", "task_key", "describe_task", "code_version",
+__all__ = ["ResultStore", "StoreDamaged", "is_store", "task_key", "describe_task", "code_version",
            "source_hash", "STORE_FORMAT"]
 
 #: Format name and version written to ``toolkit-store.json``.
 STORE_FORMAT = {"format": "hvac-toolkit-rollout-store", "version": 1}
 _MARKER = "toolkit-store.json"
+#: Version of a record's fields (1: before checksums, when the field was absent).
+RECORD_VERSION = 2
+_RECORD_FIELDS = ("key", "code_version", "task", "row", "columns")
 _PACKAGE = "hvac-control-toolkit"
 _SOURCE_PACKAGES = ("plants", "controllers", "toolkit")
 
@@ -137,6 +149,11 @@ def _canonical(value, where: str, numbers: bool = False):
     if isinstance(value, (str, bool, int)) or value is None:
         return value
     if isinstance(value, float):
+        if not np.isfinite(value):
+            if numbers:
+                raise ValueError(f"{where}: {value!r} cannot be part of a rollout's store key "
+                                 "(not a finite number)")
+            return None                # JSON has no NaN: a missing value is null
         return int(value) if numbers and value.is_integer() else value
     if isinstance(value, np.generic):
         return _canonical(value.item(), where, numbers)
@@ -202,9 +219,21 @@ def task_key(task, version: str | None = None) -> str:
     version : str, optional
         Code version; default :func:`code_version`.
     """
-    material = {"task": describe_task(task), "code_version": version or code_version()}
-    text = json.dumps(material, sort_keys=True, separators=(",", ":"), allow_nan=True)
+    return _key_of(describe_task(task), version or code_version())
+
+
+def _key_of(description: dict, version: str) -> str:
+    """The key of a task's description (:func:`describe_task`) under a code version."""
+    material = {"task": description, "code_version": version}
+    text = json.dumps(material, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+def _record_digest(record: dict) -> str:
+    """SHA-256 of a record's content, without its own ``record_sha256`` field."""
+    body = {k: v for k, v in record.items() if k != "record_sha256"}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 # ----------------------------------------------------------------------------------- store
@@ -213,10 +242,22 @@ def is_store(path) -> bool:
     return (Path(path) / _MARKER).is_file()
 
 
+@functools.cache
+def _new_file_mode() -> int:
+    """The mode an ordinary new file gets here: 0666 less the umask.
+
+    ``mkstemp`` makes its files 0600, which would hide a shared store from the group.
+    """
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def _write_atomically(path: Path, write) -> None:
     """Call ``write(file)`` on a temporary file next to ``path``, then rename it to ``path``."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, _new_file_mode())
         with os.fdopen(fd, "wb") as fh:
             write(fh)
             fh.flush()
@@ -307,32 +348,141 @@ class ResultStore:
         version : str
             The code version in the key.
         row : dict
-            The rollout's KPI row (plain numbers and strings).
+            The rollout's KPI row (plain numbers and strings; NaN is written as ``null``).
         trajectory : pandas.DataFrame
             Its trajectory; columns of numbers, booleans or strings.
         """
         record_path = self._record_path(key)
         arrays = {name: _column_array(name, trajectory[name]) for name in trajectory.columns}
-        _write_atomically(record_path.with_suffix(".npz"), lambda fh: np.savez(fh, **arrays))
-        record = {"key": key, "code_version": version, "task": task,
-                  "row": _canonical(row, "KPI row"), "columns": list(trajectory.columns),
+        buffer = io.BytesIO()
+        np.savez(buffer, **arrays)
+        content = buffer.getvalue()
+        _write_atomically(record_path.with_suffix(".npz"), lambda fh: fh.write(content))
+        record = {"record_version": RECORD_VERSION, "key": key, "code_version": version,
+                  "task": task, "row": _canonical(row, "KPI row"),
+                  "columns": list(trajectory.columns),
+                  "trajectory_sha256": hashlib.sha256(content).hexdigest(),
                   "finished_at": datetime.now(timezone.utc).isoformat(timespec="seconds")}
-        text = json.dumps(record, indent=1, allow_nan=True).encode()
+        record["record_sha256"] = _record_digest(record)
+        text = json.dumps(record, indent=1, allow_nan=False).encode()
         _write_atomically(record_path, lambda fh: fh.write(text))
 
     def record(self, key: str) -> dict:
-        """The JSON record of ``key``; ``KeyError`` when it is not stored."""
+        """The JSON record of ``key``, as written (not verified: see :meth:`problems`).
+
+        Raises
+        ------
+        KeyError
+            ``key`` is not stored.
+        StoreDamaged
+            Its record file is not a JSON object (truncated, overwritten).
+        """
         path = self._record_path(key)
         try:
-            return json.loads(path.read_text())
+            text = path.read_bytes()
         except FileNotFoundError:
             raise KeyError(f"rollout {key} is not in the store {self.path}") from None
+        try:
+            record = json.loads(text)
+        except ValueError as exc:           # also a UnicodeDecodeError
+            raise StoreDamaged(self, {key: [f"{path.name} is not valid JSON ({exc})"]}
+                               ) from None
+        if not isinstance(record, dict):
+            raise StoreDamaged(self, {key: [f"{path.name} holds a {type(record).__name__}, "
+                                            "not a record"]})
+        return record
+
+    def row(self, key: str) -> dict:
+        """The KPI row of ``key``, with the record's ``null`` values back as NaN."""
+        return {name: float("nan") if value is None else value
+                for name, value in self.record(key)["row"].items()}
 
     def trajectory(self, key: str) -> pd.DataFrame:
-        """The trajectory of ``key``, columns in their original order."""
+        """The trajectory of ``key``, columns in their original order (not verified)."""
         columns = self.record(key)["columns"]
-        with np.load(self._record_path(key).with_suffix(".npz"), allow_pickle=False) as data:
-            return pd.DataFrame({name: data[name] for name in columns})
+        path = self._record_path(key).with_suffix(".npz")
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                return pd.DataFrame({name: data[name] for name in columns})
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+            raise StoreDamaged(self, {key: [f"{path.name} cannot be read ({exc})"]}) from None
+
+    def problems(self, key: str) -> list[str]:
+        """What is wrong with the stored rollout ``key``; empty when it is intact.
+
+        Checks that the record is a JSON object with every field, that its key is the hash of
+        its own task and code version (a record copied under another name is caught), that
+        its content matches its ``record_sha256`` (an edited KPI is caught) and that the
+        trajectory file matches the record's ``trajectory_sha256`` (a truncated, edited or
+        swapped ``.npz`` is caught). Records written before checksums existed (no
+        ``record_version``) get every check that does not need one, and their trajectory
+        must load with the record's columns.
+        """
+        path = self._record_path(key)
+        try:
+            record = self.record(key)
+        except StoreDamaged as exc:
+            return exc.damaged[key]
+        found = []
+        missing = [f for f in _RECORD_FIELDS if f not in record]
+        if missing:
+            return [f"{path.name} lacks {missing}"]
+        try:
+            own_key = _key_of(record["task"], record["code_version"])
+        except (TypeError, ValueError) as exc:
+            own_key = f"unhashable ({exc})"
+        if record["key"] != key or own_key != key:
+            found.append(f"{path.name} describes another rollout (its task hashes to "
+                         f"{own_key}, its key field is {record['key']!r})")
+        trajectory_path = path.with_suffix(".npz")
+        if "record_version" not in record:            # written before checksums
+            try:
+                self.trajectory(key)
+            except StoreDamaged as exc:
+                found.extend(exc.damaged[key])
+            except KeyError:
+                found.append(f"{trajectory_path.name} lacks columns the record lists")
+            return found
+        if record.get("record_sha256") != _record_digest(record):
+            found.append(f"{path.name} was changed after it was written (its content does not "
+                         "match its record_sha256)")
+        try:
+            digest = hashlib.sha256(trajectory_path.read_bytes()).hexdigest()
+        except FileNotFoundError:
+            found.append(f"{trajectory_path.name} is missing")
+        else:
+            if digest != record.get("trajectory_sha256"):
+                found.append(f"{trajectory_path.name} does not match the checksum in "
+                             f"{path.name} (truncated, edited or swapped)")
+        return found
+
+    def damaged(self, keys=None) -> dict[str, list[str]]:
+        """``{key: problems}`` of every damaged rollout among ``keys`` (default: all)."""
+        found = {}
+        for key in self.keys() if keys is None else keys:
+            if key in self:
+                problems = self.problems(key)
+                if problems:
+                    found[key] = problems
+        return found
+
+    def set_aside(self, key: str) -> list[Path]:
+        """Move the files of ``key`` into the store's ``damaged/`` folder; return where.
+
+        The key is then missing, so a sweep runs its rollout again. Files are renamed with a
+        time stamp, so nothing already set aside is overwritten.
+        """
+        record_path = self._record_path(key)
+        folder = self.path / "damaged"
+        folder.mkdir(exist_ok=True)
+        stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S%f")
+        moved = []
+        for path in (record_path, record_path.with_suffix(".npz")):
+            if path.exists():
+                target = folder / f"{path.name}.{stamp}"
+                os.replace(path, target)
+                moved.append(target)
+        return moved
 
     def code_versions(self) -> dict[str, int]:
         """``{code version: number of stored rollouts}``."""
@@ -341,3 +491,18 @@ class ResultStore:
             version = self.record(key)["code_version"]
             counts[version] = counts.get(version, 0) + 1
         return counts
+
+
+class StoreDamaged(ValueError):
+    """Stored rollouts whose files are damaged; ``damaged`` maps each key to its problems."""
+
+    def __init__(self, store: ResultStore, damaged: dict[str, list[str]]):
+        self.store = store
+        self.damaged = damaged
+        lines = "\n".join(f"  {problem}" for problems in damaged.values()
+                          for problem in problems)
+        super().__init__(
+            f"{len(damaged)} damaged rollout(s) in the store {store.path} (files in "
+            f"{store.rollouts}):\n{lines}\nA sweep of their grid moves them to "
+            f"{store.path / 'damaged'} and runs them again; ResultStore.set_aside(key) does "
+            "the first part by hand.")

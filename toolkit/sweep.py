@@ -299,6 +299,9 @@ class Sweep:
         Keys run by the last :meth:`run` (it stores them as they finish).
     reused : list of str
         Keys the last :meth:`run` found in the store and did not run.
+    set_aside : dict
+        ``{key: [moved files]}`` of the damaged rollouts the last :meth:`run` moved to the
+        store's ``damaged/`` folder and ran again.
     """
 
     def __init__(self, grid: Mapping, store="results", code_version: str | None = None,
@@ -309,14 +312,16 @@ class Sweep:
         self.keys = [task_key(t, self.code_version) for t in self.tasks]
         self.ran: list[str] = []
         self.reused: list[str] = []
+        self.set_aside: dict[str, list] = {}
 
     def __repr__(self) -> str:
         return (f"Sweep({len(self.tasks)} rollouts, {len(self.pending())} to run, "
                 f"store {str(self.store.path)!r})")
 
     def pending(self) -> list[str]:
-        """Keys of the rollouts not yet in the store, in task order."""
-        return [k for k in self.keys if k not in self.store]
+        """Keys of the rollouts not in the store or damaged there, in task order."""
+        damaged = self.store.damaged(self.keys)
+        return [k for k in self.keys if k not in self.store or k in damaged]
 
     def run(self, executor: Executor | None = None, progress: bool = True,
             raise_on_error: bool = True, jobs: int | None = None) -> Results:
@@ -346,7 +351,19 @@ class Sweep:
         -------
         Results
             Every rollout of the grid that is in the store, in task order, read back from it.
+
+        Notes
+        -----
+        Stored rollouts of the grid are verified first (:meth:`ResultStore.problems`); the
+        files of a damaged one are moved to the store's ``damaged/`` folder (listed in
+        :attr:`set_aside`, with a warning naming each file) and the rollout runs again.
         """
+        self.set_aside = {}
+        for key, problems in self.store.damaged(self.keys).items():
+            moved = self.store.set_aside(key)
+            self.set_aside[key] = moved
+            logger.warning("stored rollout %s is damaged (%s); moved %s aside and running it "
+                           "again", key, "; ".join(problems), ", ".join(map(str, moved)))
         todo = [i for i, k in enumerate(self.keys) if k not in self.store]
         todo_keys = {self.keys[i] for i in todo}
         self.reused = [k for k in self.keys if k not in todo_keys]
@@ -374,7 +391,7 @@ class Sweep:
             execute([self.tasks[i] for i in todo], executor, on_done, jobs=jobs)
         finally:
             bar.close()
-        outcomes = {i: (self.store.record(k)["row"], self.store.trajectory(k))
+        outcomes = {i: (self.store.row(k), self.store.trajectory(k))
                     for i, k in enumerate(self.keys) if k in self.store}
         note = (f"{len(outcomes)} rollouts are in the store {self.store.path}; a re-run of the "
                 "sweep runs only the missing ones")

@@ -79,7 +79,10 @@ def test_an_unwritable_out_fails_before_the_work():
 
 @pytest.mark.parametrize("args, message", [
     (("compare", "--jobs", "0"), "--jobs must be at least 1"),
-    (("compare", "--seeds", "-1"), "seed must be a non-negative integer"),
+    (("compare", "--seeds", "-1"), "--seeds: must be non-negative integers"),
+    (("compare", "--seeds", "a"), "--seeds: must be comma-separated integers"),
+    (("compare", "--plant", "nope"), "unknown plant 'nope'"),
+    (("sweep", "--grid", "/nonexistent.yaml"), "/nonexistent.yaml"),
 ])
 def test_cli_refuses_bad_numbers_with_exit_2(args, message):
     proc = _cli(*args, "--no-progress")

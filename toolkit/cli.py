@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 
 import pandas as pd
@@ -44,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--days", type=float, default=7.0, help="scored days (default 7)")
     cmp_.add_argument("--start-day", type=int, default=0,
                       help="day of the year to start, 0 = 1 January (default 0)")
-    cmp_.add_argument("--seeds", default="0",
+    cmp_.add_argument("--seeds", default="0", type=_seed_list,
                       help="comma-separated scenario seeds (default 0)")
     cmp_.add_argument("--controllers", default=None,
                       help="comma-separated controller names (default: "
@@ -89,12 +90,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _seed_list(text: str) -> list[int]:
+    """``--seeds 0,1,2`` → ``[0, 1, 2]``; argparse reports anything else as a usage error."""
+    try:
+        seeds = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be comma-separated integers, got {text!r}"
+                                         ) from None
+    if not seeds or min(seeds) < 0:
+        raise argparse.ArgumentTypeError(f"must be non-negative integers, got {text!r}")
+    return seeds
+
+
+def _stop_on_sigterm(signum, frame):
+    """SIGTERM (``kill``, a batch system's time limit) ends the command like Ctrl-C does:
+    as an exception, so every ``finally`` runs and temporary folders are removed."""
+    raise SystemExit(128 + signum)
+
+
 def _scenarios(args):
     from toolkit import Scenario
-    try:
-        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
-    except ValueError:
-        raise SystemExit(f"toolkit: --seeds must be comma-separated integers, got {args.seeds!r}")
+    seeds = args.seeds
     cities = [None]
     if args.city:
         cities = [c.strip() for c in args.city.split(",") if c.strip()]
@@ -223,17 +239,25 @@ def _list() -> int:
 
 
 def main(argv=None) -> int:
-    """Entry point of the ``toolkit`` command; returns the exit status."""
+    """Entry point of the ``toolkit`` command; returns the exit status.
+
+    Errors in what the user asked for exit 2 with a line starting ``toolkit: error:``;
+    failed rollouts exit 1 after the results are written; SIGTERM exits 143 after cleaning
+    up.
+    """
     args = build_parser().parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _stop_on_sigterm)
     try:
         if args.command == "compare":
             return _compare(args)
         if args.command == "sweep":
             return _sweep(args)
         return _list()
-    except (ValueError, TypeError, FileNotFoundError) as exc:
+    except (ValueError, TypeError, OSError) as exc:
         print(f"toolkit: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -200,8 +200,12 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     # A plant's model goes to controllers that need it or can use it, where the plant has one.
     wants_model = getattr(controller, "needs_model", True) or getattr(controller, "uses_model",
                                                                       False)
-    model = env.model() if wants_model and getattr(env, "has_model", False) else None
-    obs, info = env.reset(seed=scenario.seed)
+    try:
+        model = env.model() if wants_model and getattr(env, "has_model", False) else None
+        obs, info = env.reset(seed=scenario.seed)     # a simulator starts here
+    except BaseException:
+        env.close()       # also on Ctrl-C or SIGTERM during start-up: no folder left behind
+        raise
     try:
         controller.reset(spec, model, scenario.seed)
     except Exception as exc:

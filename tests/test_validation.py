@@ -56,7 +56,7 @@ def test_a_yaml_alias_bomb_and_duplicate_keys_are_refused(tmp_path):
     path = tmp_path / "bomb.yaml"
     path.write_text("\n".join(bomb) + "\n")
     t0 = time.perf_counter()
-    with pytest.raises(ValueError, match="more than 100 aliases"):
+    with pytest.raises(ValueError, match=r"expand to 2.24e\+11 values, more than 100000"):
         load_grid(path)
     assert time.perf_counter() - t0 < 5.0
     path.write_text("controllers: [pid]\nseeds: [0]\ncontrollers: [rule-based]\n")
@@ -99,13 +99,14 @@ def test_a_checkpoint_that_cannot_be_written_is_refused_when_the_controller_is_m
 
 def test_a_failed_checkpoint_save_leaves_no_temporary_file(tmp_path, monkeypatch):
     import controllers
-    import controllers.neural.mbrl as mbrl_module
+    import controllers.neural.checkpoint as checkpoint_module
     ctrl = controllers.make("mbrl", init_steps=96, epochs=1, candidates=16, window=4,
                             horizon=2, hidden=4)
 
-    def fail(*args, **kwargs):
-        raise KeyboardInterrupt      # a save interrupted half-way
-    monkeypatch.setattr(mbrl_module.torch, "save", fail)
+    def fail(handle, *args, **kwargs):
+        handle.write(b"PK")          # a save interrupted half-way
+        raise KeyboardInterrupt
+    monkeypatch.setattr(checkpoint_module, "_write_archive", fail)
     with pytest.raises(KeyboardInterrupt):
         ctrl.save(tmp_path / "c.pt")
     assert list(tmp_path.iterdir()) == []

@@ -43,7 +43,7 @@ from .store import ResultStore, describe_task, task_key
 from .store import code_version as current_code_version
 
 __all__ = ["sweep", "Sweep", "expand_grid", "load_grid", "GRID_KEYS", "MAX_ROLLOUTS",
-           "MAX_YAML_ALIASES"]
+           "MAX_YAML_VALUES"]
 
 logger = logging.getLogger(__name__)
 
@@ -227,25 +227,41 @@ def expand_grid(grid: Mapping, max_rollouts: int | None = MAX_ROLLOUTS) -> list[
     return build_tasks(plant, controllers, scenarios)
 
 
-#: Most YAML aliases (``*name``) a grid file may use: nested anchors expand exponentially.
-MAX_YAML_ALIASES = 100
+#: Most values a grid file may hold once its aliases (``*name``) are expanded: nested
+#: anchors expand exponentially, and a few hundred bytes can stand for 10⁹ values.
+MAX_YAML_VALUES = 100_000
+
+
+def _expanded_size(node, sizes: dict) -> int:
+    """Values under a composed YAML node with every alias expanded, counted without expanding
+    (an alias is the same node object, so each node is counted once and memoised)."""
+    known = sizes.get(id(node))
+    if known is not None:
+        return known
+    children = node.value if isinstance(node.value, list) else []
+    total = 1
+    for child in children:
+        if isinstance(child, tuple):               # a mapping's (key, value) pair
+            total += sum(_expanded_size(part, sizes) for part in child)
+        else:
+            total += _expanded_size(child, sizes)
+    sizes[id(node)] = total
+    return total
 
 
 def _grid_loader():
-    """A safe YAML loader that refuses duplicate keys and more than
-    :data:`MAX_YAML_ALIASES` aliases."""
+    """A safe YAML loader that refuses duplicate keys and documents that expand to more than
+    :data:`MAX_YAML_VALUES` values."""
     import yaml
 
     class GridLoader(yaml.SafeLoader):
-        aliases = 0
-
-        def compose_node(self, parent, index):
-            if self.check_event(yaml.AliasEvent):
-                self.aliases += 1
-                if self.aliases > MAX_YAML_ALIASES:
-                    raise yaml.YAMLError(f"more than {MAX_YAML_ALIASES} aliases; a grid file "
-                                         "needs none (nested anchors expand exponentially)")
-            return super().compose_node(parent, index)
+        def compose_document(self):
+            node = super().compose_document()
+            size = _expanded_size(node, {})
+            if size > MAX_YAML_VALUES:
+                raise yaml.YAMLError(f"its aliases expand to {size:.3g} values, more than "
+                                     f"{MAX_YAML_VALUES}; a grid file needs no nested anchors")
+            return node
 
         def construct_mapping(self, node, deep=False):
             seen = set()

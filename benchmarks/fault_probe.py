@@ -527,18 +527,41 @@ def case_sigterm_during_energyplus_leaves_no_folder(work):
     import signal
     env = {**os.environ, "TMPDIR": str(work)}
     proc = subprocess.Popen([sys.executable, "-m", "toolkit", "compare", "--plant",
-                             "datacenter-eplus", "--days", "7", "--controllers", "rule-based",
+                             "datacenter-eplus", "--days", "60", "--controllers", "rule-based",
                              "--out", str(work / "out"), "--no-progress"],
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not any(
-            p.name.startswith("toolkit-eplus") for p in work.rglob("toolkit-eplus*")):
-        time.sleep(0.2)
-    time.sleep(1.0)
+    while not list(work.glob("toolkit-eplus*")):
+        if time.monotonic() > deadline or proc.poll() is not None:
+            proc.kill()
+            raise RuntimeError("EnergyPlus's folder never appeared; the case did not run")
+        time.sleep(0.05)
+    time.sleep(1.0)                                # EnergyPlus is running now
     proc.send_signal(signal.SIGTERM)
     proc.wait(60)
-    time.sleep(1.0)
-    return "silent wrong" if list(work.rglob("toolkit-eplus*")) else "as intended"
+    time.sleep(0.5)
+    return "silent wrong" if list(work.glob("toolkit-*")) else "as intended"
+
+
+@case(limit_s=200)
+def case_ctrl_c_during_start_up_leaves_no_folder(work):
+    import signal
+    env = {**os.environ, "TMPDIR": str(work)}
+    code = ("import plants, tempfile; env = plants.make('datacenter-eplus', days=30); "
+            "print('ready', flush=True); env.reset(seed=0); env.close()")
+    proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True)
+    proc.stdout.readline()
+    deadline = time.monotonic() + 60
+    while not list(work.glob("toolkit-eplus*")):   # the start-up has begun
+        if time.monotonic() > deadline or proc.poll() is not None:
+            proc.kill()
+            raise RuntimeError("EnergyPlus's folder never appeared; the case did not run")
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    proc.wait(60)
+    time.sleep(0.5)
+    return "silent wrong" if list(work.glob("toolkit-*")) else "as intended"
 
 
 # ------------------------------------------------------------------------------ runner

@@ -103,3 +103,24 @@ def test_exit_codes_are_put_in_words():
     assert "out-of-memory" in how_process_ended(-9)
     assert "status 3" in how_process_ended(3)
     assert issubclass(RolloutProcessDied, toolkit.RolloutError)
+
+
+def test_sigterm_ends_the_command_and_removes_energyplus_folders(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    proc = subprocess.Popen([sys.executable, "-m", "toolkit", "compare", "--plant",
+                             "datacenter-eplus", "--days", "60", "--controllers", "rule-based",
+                             "--out", str(tmp_path / "out"), "--no-progress"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while not list(tmp_path.glob("toolkit-eplus*")):
+        assert proc.poll() is None and time.monotonic() < deadline, "EnergyPlus never started"
+        time.sleep(0.05)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(60) == 143
+    assert list(tmp_path.glob("toolkit-*")) == []

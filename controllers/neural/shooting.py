@@ -318,6 +318,46 @@ class ShootingMPC:
         """Forget the previous plan, so CEM's next first round starts from 0 (new episode)."""
         self._last = None
 
+    def get_state(self) -> dict:
+        """What changes from decision to decision, for checkpoints.
+
+        Returns
+        -------
+        dict
+            ``generator`` (the random generator's state, a uint8 tensor), ``last`` (the
+            previous plan's ``z`` (H, n_act) and first action (n_act,), CEM's warm start, or
+            None) and ``load`` (the flow demand's loads, or None).
+        """
+        return {"generator": self.generator.get_state(), "last": self._last, "load": self.load}
+
+    def set_state(self, state: dict) -> None:
+        """Restore :meth:`get_state` into a planner built with the same options.
+
+        Raises
+        ------
+        ValueError
+            If an entry is missing, unknown or of the wrong type or shape.
+        """
+        if type(state) is not dict or set(state) != {"generator", "last", "load"}:
+            raise ValueError("a planner state needs the entries generator, last and load")
+        generator, last, load = state["generator"], state["last"], state["load"]
+        shapes = ((self.horizon, self.spec.n_act), (self.spec.n_act,))
+        if last is not None and (type(last) is not tuple or len(last) != 2 or any(
+                not isinstance(t, torch.Tensor) or tuple(t.shape) != s
+                for t, s in zip(last, shapes))):
+            raise ValueError(f"the previous plan must be tensors of shapes {shapes}")
+        if load is not None and type(load) is not np.ndarray:
+            raise ValueError("the flow demand's load must be an array or None")
+        if not isinstance(generator, torch.Tensor) or generator.dtype != torch.uint8:
+            raise ValueError("the generator state must be a uint8 tensor")
+        try:
+            self.generator.set_state(generator)
+        except RuntimeError as exc:
+            raise ValueError(f"not a generator state: {exc}") from None
+        f32 = dict(dtype=torch.float32, device=self.device)
+        self._last = None if last is None else tuple(t.to(**f32) for t in last)
+        self.load = load
+
     def sample(self) -> torch.Tensor:
         """K fresh sequences ``z`` (K, H, n_act), i.i.d. uniform in [-1, 1]."""
         # uniform_(-1, 1) draws the same numbers as 2·rand - 1 (bit for bit), in one pass

@@ -260,7 +260,7 @@ def test_ensemble_errors():
 
 
 def test_cem_planner_with_an_ensemble_resumes_identically_after_pickling(rng, tmp_path):
-    # mbrl checkpoints pickle the whole controller: the warm start and generator must travel
+    # a pickled planner (copies sent to worker processes) keeps its warm start and generator
     model, s, a = _trained_like(rng)
     ens = DynamicsEnsemble(9, 4, members=2, hidden=8, device="cpu", seed=3)
     ens.normalizer = model.normalizer

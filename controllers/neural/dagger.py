@@ -54,6 +54,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from . import checkpoint as checkpoint_format
 from .dynamics import guarded_epoch
 from .mbrl import MBRLController, _positive_int
 
@@ -301,6 +302,23 @@ class DAggerController(MBRLController):
         self._next_policy_train = None     # set at the dynamics model's first training
         self._policy_steps = 0
         self._pending = None               # what the MPC labels in observe (policy steps)
+
+    # -------------------------------------------------------------- checkpoints
+    _REBUILT = MBRLController._REBUILT + ("policy",)
+    _NOT_SAVED = MBRLController._NOT_SAVED + ("_inference",)   # a snapshot of the policy
+
+    def _checkpoint_state(self) -> dict:
+        state = super()._checkpoint_state()
+        if "policy" in state:
+            state["policy"] = checkpoint_format.module_state(self.policy)
+        return state
+
+    def _restore_state(self, state: dict, path) -> None:
+        policy = state.pop("policy", None)
+        super()._restore_state(state, path)
+        if policy is not None:
+            checkpoint_format.load_module_state(self.policy, policy, path, "policy")
+            self._inference = PolicyInference(self.policy)
 
     # ------------------------------------------------------------------ helpers
     def _z_of(self, action, prev) -> np.ndarray:

@@ -42,7 +42,6 @@ Example
 from __future__ import annotations
 
 import os
-import pickle
 import time
 from collections import deque
 from numbers import Integral, Real
@@ -51,19 +50,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from plants.spec import PlantSpec
+
 from ..base import BaseController
+from . import checkpoint as checkpoint_format
+from .checkpoint import CheckpointError
 from .dynamics import DynamicsModel, WindowDataset, make_states, resolve_device, train
 from .ensemble import DynamicsEnsemble, combine_reports
 from .shooting import RewardTerms, ShootingMPC
 
-__all__ = ["MBRLController"]
-
-#: Version of the checkpoint file layout written by :meth:`MBRLController.save`.
-CHECKPOINT_FORMAT = 1
-
-
-def _qualified_name(cls) -> str:
-    return f"{cls.__module__}.{cls.__qualname__}"
+__all__ = ["MBRLController", "CheckpointError"]
 
 
 def _positive_int(value, what: str, owner: str, minimum: int = 1) -> int:
@@ -71,6 +67,24 @@ def _positive_int(value, what: str, owner: str, minimum: int = 1) -> int:
         raise ValueError(f"controller {owner!r}: {what} must be an integer >= {minimum}, "
                          f"got {value!r}")
     return int(value)
+
+
+def _check_checkpoint_path(value, owner: str) -> None:
+    """Refuse a ``checkpoint=`` that is not a writable file path (or None) before any work."""
+    if value is None:
+        return
+    if not isinstance(value, (str, os.PathLike)):
+        raise ValueError(f"controller {owner!r}: checkpoint must be a file path or None, "
+                         f"got {value!r}")
+    target = Path(value).expanduser().resolve()
+    folder = target.parent
+    if target.is_dir():
+        raise ValueError(f"controller {owner!r}: checkpoint {target} is a folder; give the "
+                         "file to write")
+    if not folder.is_dir():
+        raise ValueError(f"controller {owner!r}: checkpoint folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise ValueError(f"controller {owner!r}: checkpoint folder {folder} is not writable")
 
 
 class MBRLController(BaseController):
@@ -164,7 +178,8 @@ class MBRLController(BaseController):
     checkpoint : str or os.PathLike or None
         File the controller writes itself to (:meth:`save`) every ``checkpoint_every_days``
         days of steps, at the start of ``act`` — a step boundary, so :meth:`load` gives a
-        controller that continues exactly. ``None``: no automatic checkpoints.
+        controller that continues exactly (``load(path, checkpoint=path)`` goes on writing
+        there). ``None``: no automatic checkpoints.
     checkpoint_every_days : int
         Period of the automatic checkpoints, days (7).
 
@@ -261,36 +276,44 @@ class MBRLController(BaseController):
         self._planner_options()
         self.checkpoint_every_days = _positive_int(self.checkpoint_every_days,
                                                    "checkpoint_every_days", owner)
-        if self.checkpoint is not None:
-            if not isinstance(self.checkpoint, (str, os.PathLike)):
-                raise ValueError(f"controller {owner!r}: checkpoint must be a file path or "
-                                 f"None, got {self.checkpoint!r}")
-            target = Path(self.checkpoint).expanduser().resolve()
-            folder = target.parent
-            if target.is_dir():
-                raise ValueError(f"controller {owner!r}: checkpoint {target} is a folder; "
-                                 "give the file to write")
-            if not folder.is_dir():
-                raise ValueError(f"controller {owner!r}: checkpoint folder {folder} does not "
-                                 f"exist")
-            if not os.access(folder, os.W_OK):
-                raise ValueError(f"controller {owner!r}: checkpoint folder {folder} is not "
-                                 "writable")
+        _check_checkpoint_path(self.checkpoint, owner)
         self.trained = False
         self.trainings = self.training_failures = self.sensor_faults = 0
         self.log: list = []
         self.reports: list = []
 
     # ------------------------------------------------------------- checkpoints
+    #: Attributes :meth:`save` writes as weights and planner state, which :meth:`load` pours
+    #: into freshly built objects instead of restoring them field by field.
+    _REBUILT = ("net", "planner")
+    #: Attributes a loaded controller recomputes rather than reads: the device (resolved on
+    #: the loading machine); the options' attributes come from the saved ``options``.
+    _NOT_SAVED = ("_device",)
+
+    @classmethod
+    def _not_saved(cls) -> set:
+        """Names :meth:`save` leaves out (the options' own attributes included)."""
+        return set(cls._NOT_SAVED) | set(cls.OPTIONS) | {"name"}
+
     def save(self, path) -> Path:
         """Write everything this controller has learned and holds to ``path``.
 
-        The file holds the whole controller — network weights, Adam state, normaliser, the
-        FIFO dataset and history, counters, logs, the default controller, the planner's
-        random generator — so :meth:`load` continues exactly where this one stands, given
-        the same code version. Call it between steps (after ``observe``, before the next
+        The file holds the whole controller — options, counters, logs, the network's weights
+        and Adam state, its normaliser, the FIFO dataset and history, the default and
+        fallback controllers, every random generator's state, the planner's warm start — so
+        :meth:`load` continues exactly where this one stands, bit for bit on the same
+        machine and code version. Call it between steps (after ``observe``, before the next
         ``act``). The file is replaced atomically: a crash while writing leaves the previous
-        checkpoint intact.
+        checkpoint intact, and no temporary file.
+
+        Format (:mod:`controllers.neural.checkpoint`, ``"hvac-toolkit/controller-checkpoint"``
+        version 2): a zip of ``checkpoint.json`` (format name and version, the class, the
+        controller's attributes as typed JSON values) and ``arrays.npz`` (every array and
+        tensor, the weights included, as plain ``.npy`` arrays). Nothing in it is pickled,
+        so loading runs no code from the file. Size: the weights with their Adam state (three
+        times the weights), plus about 0.16 kB per step held in the FIFO (120 days: 1.9 MB),
+        0.1 kB per logged step and, for ``mbrl-dagger``, 1 kB per label at ``window=20``
+        (10 000 labels: 10 MB).
 
         Parameters
         ----------
@@ -301,50 +324,120 @@ class MBRLController(BaseController):
         -------
         pathlib.Path
             The file written.
+
+        Raises
+        ------
+        TypeError
+            If an attribute cannot be stored (e.g. a default controller holding a plant
+            model or a foreign object); the message says which.
         """
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        payload = {"format": CHECKPOINT_FORMAT, "class": _qualified_name(type(self)),
-                   "controller": self}
+        encoder = checkpoint_format.Encoder()
         try:
-            with open(tmp, "wb") as handle:
-                torch.save(payload, handle)
-                handle.flush()
-                os.fsync(handle.fileno())       # on disk before it replaces the old file
-            os.replace(tmp, path)
-        except (pickle.PicklingError, TypeError, AttributeError) as exc:
-            raise TypeError(f"controller {self.name!r}: cannot checkpoint: {exc} (the default "
-                            f"controller {self.default!r} may not be picklable)") from exc
-        finally:
-            tmp.unlink(missing_ok=True)     # a failed or interrupted save leaves no .tmp
-        return path
+            state = {name: encoder.encode(value, name)
+                     for name, value in self._checkpoint_state().items()}
+        except TypeError as exc:
+            raise TypeError(f"controller {self.name!r}: cannot checkpoint {exc}") from None
+        return checkpoint_format.write(path, checkpoint_format.qualified_name(type(self)),
+                                       state, encoder.arrays)
 
     @classmethod
-    def load(cls, path) -> "MBRLController":
+    def load(cls, path, checkpoint=None) -> "MBRLController":
         """A controller restored from a :meth:`save` file, ready for its next ``act``.
 
-        The file is unpickled: load only checkpoints you trust.
+        Nothing from the file is executed: it is read as JSON and plain arrays, a controller
+        is built from the saved options (and reset on the saved plant, when the saved one
+        had been), and the saved state is checked against it — every attribute present and
+        of the same type, arrays of the same shape, weights of the same names and shapes —
+        before it replaces that fresh controller's.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            A file written by :meth:`save` (of this class or a subclass).
+        checkpoint : str or os.PathLike or None
+            Where the restored controller writes its automatic checkpoints (every saved
+            ``checkpoint_every_days``); pass ``path`` to go on as before. Default None: no
+            automatic checkpoints. The saved ``checkpoint=`` is not reused: it comes from
+            the file, and a crafted file could aim it at any file of yours.
+
+        Returns
+        -------
+        MBRLController
+            Of the class named in the file.
 
         Raises
         ------
         FileNotFoundError
             If ``path`` does not exist.
+        CheckpointError
+            (a ``ValueError``) If the file is not a checkpoint of this class in format
+            version 2: not a zip of ``checkpoint.json`` and ``arrays.npz`` (a pickle, an
+            older pickled checkpoint, a truncated file), another format name or version,
+            an unknown class, missing or unknown entries, values of the wrong type or shape.
+            The message names the file and the fault.
         ValueError
-            If the file is not a checkpoint of this controller class.
+            If ``checkpoint`` is a folder or in a missing or unwritable folder.
         """
         path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"no checkpoint at {path}")
+        _check_checkpoint_path(checkpoint, cls.name)
+        class_name, saved, arrays = checkpoint_format.read(path)
+        found = checkpoint_format.controller_class(class_name)
+        if found is None or not issubclass(found, cls):
+            raise CheckpointError(f"{path} is not a {cls.__name__} checkpoint "
+                                  f"(found {class_name!r})")
+        decoder = checkpoint_format.Decoder(arrays, path)
+        state = decoder.decode_state(saved)
+        ctrl = found._fresh(state, path, checkpoint)
+        checkpoint_format.check_attributes(path, state, ctrl, not_saved=found._not_saved(),
+                                           rebuilt=found._REBUILT)
+        ctrl._restore_state(state, path)
+        decoder.finish()
+        return ctrl
+
+    def _checkpoint_state(self) -> dict:
+        """The attributes :meth:`save` writes: as they are, but the network as weights and
+        the planner as its changing state."""
+        state = {k: v for k, v in vars(self).items() if k not in self._not_saved()}
+        if "net" in state:                      # reset() has run
+            state["net"] = checkpoint_format.module_state(self.net)
+            state["planner"] = None if self.planner is None else self.planner.get_state()
+        return state
+
+    @classmethod
+    def _fresh(cls, state: dict, path, checkpoint) -> "MBRLController":
+        """A new controller of the saved options (``checkpoint=`` replaced), reset on the
+        saved plant when the saved one had been: the frame :meth:`_restore_state` fills."""
+        options, spec = state.get("options"), state.get("spec")
+        if type(options) is not dict or not (spec is None or isinstance(spec, PlantSpec)):
+            raise CheckpointError(f"checkpoint {path}: needs the options (a dict) and the "
+                                  "plant spec (or null)")
+        options = {k: v for k, v in options.items() if k != "checkpoint"}
+        if checkpoint is not None:
+            options["checkpoint"] = checkpoint
         try:
-            payload = torch.load(path, weights_only=False, map_location="cpu")
-        except Exception as exc:
-            raise ValueError(f"{path} is not a readable controller checkpoint: "
-                             f"{type(exc).__name__}: {exc}") from exc
-        if (not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT
-                or not isinstance(payload.get("controller"), cls)):
-            found = payload.get("class") if isinstance(payload, dict) else type(payload)
-            raise ValueError(f"{path} is not a {cls.__name__} checkpoint (found {found!r})")
-        return payload["controller"]
+            ctrl = cls(**options)
+            if spec is not None:
+                ctrl.reset(spec, None, state.get("_seed"))
+        except Exception as exc:     # whatever the saved options make our code raise
+            raise CheckpointError(f"checkpoint {path}: its options and plant do not make a "
+                                  f"{cls.__name__}: {type(exc).__name__}: {exc}") from exc
+        return ctrl
+
+    def _restore_state(self, state: dict, path) -> None:
+        """Replace this fresh controller's attributes with the checked saved ``state``
+        (but its options, which it was built from)."""
+        rebuilt = {k: state.pop(k) for k in self._REBUILT if k in state}
+        vars(self).update({k: v for k, v in state.items() if k != "options"})
+        if "net" not in rebuilt:                # saved before its first reset
+            return
+        checkpoint_format.load_module_state(self.net, rebuilt["net"], path, "net")
+        self.planner = None
+        if rebuilt["planner"] is not None:
+            self.planner = self._build_planner()
+            try:
+                self.planner.set_state(rebuilt["planner"])
+            except ValueError as exc:
+                raise CheckpointError(f"checkpoint {path}: planner: {exc}") from None
 
     # ----------------------------------------------------------------- episode
     def reset(self, spec, model=None, seed=None):
@@ -567,10 +660,13 @@ class MBRLController(BaseController):
         if report.epochs > 0 or (self.trained and not report.diverged):
             self.trained = True
         if self.trained and self.planner is None:
-            self.planner = ShootingMPC(self.net, self.spec, seed=self._seed,
-                                       threads=self.threads, reward=self._reward(self.spec),
-                                       flow_demand=self._flow_demand(self.spec),
-                                       **self._planner_options())
+            self.planner = self._build_planner()
+
+    def _build_planner(self) -> ShootingMPC:
+        """The shooting MPC over the trained network (after the first training, or on load)."""
+        return ShootingMPC(self.net, self.spec, seed=self._seed, threads=self.threads,
+                           reward=self._reward(self.spec),
+                           flow_demand=self._flow_demand(self.spec), **self._planner_options())
 
     def _flow_demand(self, spec):
         """The plant's flow demand when ``cover_flow_demand``, else None."""

@@ -30,6 +30,8 @@ from __future__ import annotations
 import copy
 import io
 import inspect
+import warnings
+from pathlib import Path
 from typing import Any, Mapping
 
 import gymnasium as gym
@@ -223,7 +225,8 @@ class PPOController(BaseController):
     device : str
         Torch device for training and inference (default ``"cpu"``).
     policy_path : str, optional
-        A policy saved by :meth:`save` (or ``PPO.save``); loaded instead of training.
+        A policy saved by :meth:`save`; loaded instead of training. A stable-baselines3
+        zip (``PPO.save``) is refused: loading one unpickles parts of it, which can run code.
     obs_offset, obs_scale : sequence, optional
         Override the observation normalisation (see :class:`ObsNormaliser`).
     cache : bool
@@ -356,31 +359,112 @@ class PPOController(BaseController):
         self.train_env_steps = int(model.num_timesteps)
         return self
 
-    def save(self, path) -> None:
-        """Save the trained policy (stable-baselines3 zip) and its normalisation."""
+    def save(self, path) -> Path:
+        """Save the trained policy: its network, the network's layout and the observation
+        normalisation, in a file that loads without running anything from it.
+
+        The file is a controller checkpoint (:mod:`controllers.neural.checkpoint`, format
+        ``"hvac-toolkit/controller-checkpoint"`` version 2, written atomically): a zip of
+        ``checkpoint.json`` (``policy_kwargs``, the observation and action sizes, the
+        normaliser's ``offset`` and ``scale`` in observation units, ``train_env_steps``, the
+        plant trained on) and ``arrays.npz`` (the policy's ``state_dict`` as plain arrays).
+        It is not a stable-baselines3 zip: ``PPO.load`` unpickles parts of those, so they can
+        run code, and the optimiser and rollout settings they hold are not needed to act.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file (written as given; no ``.zip`` is added).
+
+        Returns
+        -------
+        pathlib.Path
+            The file written.
+
+        Raises
+        ------
+        RuntimeError
+            If the controller has no trained policy.
+        TypeError
+            If ``policy_kwargs`` holds something other than numbers, strings, lists and
+            dicts (e.g. an activation class).
+        """
         if self._model is None:
             raise RuntimeError("nothing to save: train() the controller first")
-        self._model.save(path)
-        np.savez(_norm_path(path), offset=self._normaliser.offset,
-                 scale=self._normaliser.scale, train_env_steps=self.train_env_steps)
+        from .neural import checkpoint as checkpoint_format
+        policy = self._model.policy
+        state = {"policy_kwargs": self._model.policy_kwargs,
+                 "observation_size": int(policy.observation_space.shape[0]),
+                 "action_size": int(policy.action_space.shape[0]),
+                 "weights": dict(policy.state_dict()),
+                 "offset": self._normaliser.offset, "scale": self._normaliser.scale,
+                 "train_env_steps": int(self.train_env_steps),
+                 "trained_for": self._trained_for}
+        encoder = checkpoint_format.Encoder()
+        try:
+            encoded = {k: encoder.encode(v, k) for k, v in state.items()}
+        except TypeError as exc:
+            raise TypeError(f"controller {self.name!r}: cannot save {exc}") from None
+        return checkpoint_format.write(path, checkpoint_format.qualified_name(PPOController),
+                                       encoded, encoder.arrays)
 
     def load(self, path, spec: PlantSpec) -> "PPOController":
-        """Load a policy saved by :meth:`save` for plant ``spec``."""
-        from stable_baselines3 import PPO
-        self._model = PPO.load(path, device=self.device)
-        offset, scale = self.obs_offset, self.obs_scale
-        norm = _norm_path(path)
-        import os
-        if os.path.exists(norm):
-            data = np.load(norm)
-            offset = data["offset"] if offset is None else offset
-            scale = data["scale"] if scale is None else scale
-            self.train_env_steps = int(data["train_env_steps"])
-        else:
-            self.train_env_steps = int(self._model.num_timesteps)
-        self._normaliser = ObsNormaliser(spec, offset, scale)
-        self._trained_for = spec.name
+        """Load a policy saved by :meth:`save` for plant ``spec``; nothing in the file runs.
+
+        The stable-baselines3 model is rebuilt from this controller's PPO options and the
+        file's ``policy_kwargs`` and sizes, then the saved weights are loaded into it. The
+        options ``obs_offset``/``obs_scale``, when set, replace the saved normalisation.
+
+        Raises
+        ------
+        FileNotFoundError
+            If ``path`` does not exist.
+        CheckpointError
+            (a ``ValueError``) If the file is not a policy saved by :meth:`save` in format
+            version 2 — a stable-baselines3 zip (``PPO.save``) included — or its entries,
+            sizes or weights do not fit; the message names the file and the fault.
+        """
+        from .neural import checkpoint as checkpoint_format
+        from .neural.checkpoint import CheckpointError
+        path = Path(path)
+        class_name, saved, arrays = checkpoint_format.read(path)
+        if class_name != checkpoint_format.qualified_name(PPOController):
+            raise CheckpointError(f"{path} is not a saved PPO policy (found {class_name!r})")
+        decoder = checkpoint_format.Decoder(arrays, path)
+        state = _checked_policy_state(decoder.decode_state(saved), path)
+        try:
+            model = self._rebuilt_model(state)
+            model.policy.load_state_dict(state["weights"], strict=True)
+        except Exception as exc:       # whatever the saved layout makes SB3 or torch raise
+            raise CheckpointError(f"checkpoint {path}: the saved policy cannot be rebuilt: "
+                                  f"{type(exc).__name__}: {exc}") from exc
+        decoder.finish()
+        offset = state["offset"] if self.obs_offset is None else self.obs_offset
+        scale = state["scale"] if self.obs_scale is None else self.obs_scale
+        try:
+            normaliser = ObsNormaliser(spec, offset, scale)
+        except ValueError as exc:
+            raise CheckpointError(f"checkpoint {path}: its normalisation does not fit plant "
+                                  f"{spec.name!r}: {exc}") from None
+        model.num_timesteps = state["train_env_steps"]
+        self._model, self._normaliser = model, normaliser
+        self.train_env_steps = state["train_env_steps"]
+        self._trained_for = state["trained_for"] or spec.name
         return self
+
+    def _rebuilt_model(self, state: dict):
+        """An untrained SB3 PPO of the saved layout (the weights are loaded after).
+
+        This controller's PPO options stand in for the saved run's: they shape only further
+        training, which a loaded policy never does (``train()`` starts a fresh one).
+        """
+        sb3 = _require_sb3()
+        env = _SpacesOnly(state["observation_size"], state["action_size"])
+        with warnings.catch_warnings():
+            # SB3's advice on batch sizes concerns training, which a loaded policy never does
+            warnings.simplefilter("ignore", UserWarning)
+            return sb3.PPO("MlpPolicy", env, device=self.device, verbose=0,
+                           policy_kwargs=state["policy_kwargs"], **self._ppo_kwargs())
 
     def _cache_key(self, plant_name: str):
         return (self.train_plant or plant_name, self.train_city, float(self.train_days),
@@ -458,6 +542,38 @@ def _CurveCallback():
     return _curve_callback_class()()
 
 
-def _norm_path(path) -> str:
-    path = str(path)
-    return (path[:-4] if path.endswith(".zip") else path) + ".norm.npz"
+class _SpacesOnly(gym.Env):
+    """An environment that only declares its spaces: what rebuilding a saved policy needs."""
+
+    def __init__(self, n_obs: int, n_act: int):
+        super().__init__()
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n_obs,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (n_act,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        raise NotImplementedError("a loaded policy is not trained further")
+
+    def step(self, action):
+        raise NotImplementedError("a loaded policy is not trained further")
+
+
+# what PPOController.save writes, and the type each entry must have
+_POLICY_ENTRIES = {"policy_kwargs": (dict, type(None)), "observation_size": int,
+                   "action_size": int, "weights": dict, "offset": np.ndarray,
+                   "scale": np.ndarray, "train_env_steps": int, "trained_for": (str, type(None))}
+
+
+def _checked_policy_state(state: dict, path) -> dict:
+    """``state`` when it holds exactly the entries of a saved policy, of their types."""
+    from .neural.checkpoint import CheckpointError
+    if set(state) != set(_POLICY_ENTRIES):
+        raise CheckpointError(f"checkpoint {path}: a saved policy needs the entries "
+                              f"{sorted(_POLICY_ENTRIES)}, has {sorted(state)}")
+    for name, kind in _POLICY_ENTRIES.items():
+        if not isinstance(state[name], kind) or isinstance(state[name], bool):
+            raise CheckpointError(f"checkpoint {path}: {name} is of type "
+                                  f"{type(state[name]).__name__}")
+    if min(state["observation_size"], state["action_size"]) < 1:
+        raise CheckpointError(f"checkpoint {path}: the observation and action sizes must be "
+                              "positive")
+    return state

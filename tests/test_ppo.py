@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import copy
 import pickle
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -144,7 +145,57 @@ def test_copies_share_policy_and_pickle(trained, tmp_path):
     loaded = PPOController(policy_path=str(path))
     loaded.reset(spec, None, 0)
     assert loaded.train_env_steps == trained.train_env_steps
-    np.testing.assert_allclose(loaded.act(obs, info), a, rtol=1e-6)
+    np.testing.assert_array_equal(loaded.act(obs, info), a)      # the same weights
+
+
+class _Payload:
+    """Unpickling this writes ``marker``: what a crafted policy file could do."""
+
+    def __init__(self, marker):
+        self.marker = Path(marker)
+
+    def __reduce__(self):
+        return (Path.write_text, (self.marker, "pwned"))
+
+
+def test_a_stable_baselines3_zip_is_refused_and_does_not_run(trained, tmp_path):
+    import base64
+    import json
+    import zipfile
+
+    import cloudpickle
+    from stable_baselines3 import PPO
+    from controllers.neural.checkpoint import CheckpointError
+    genuine, crafted, marker = tmp_path / "sb3.zip", tmp_path / "crafted.zip", tmp_path / "pwned"
+    trained._model.save(genuine)
+    # PPO.load unpickles every ":serialized:" entry of the zip's "data": add one
+    with zipfile.ZipFile(genuine) as src, zipfile.ZipFile(crafted, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "data":
+                entries = json.loads(data)
+                entries["extra"] = {":serialized:": base64.b64encode(
+                    cloudpickle.dumps(_Payload(marker))).decode()}
+                data = json.dumps(entries)
+            dst.writestr(item, data)
+    PPO.load(crafted)                                    # the payload is live ...
+    assert marker.exists()
+    marker.unlink()
+    spec = plants.plant_class("datacenter").plant_spec
+    for path in (genuine, crafted):
+        with pytest.raises(CheckpointError, match="is a stable-baselines3 zip"):
+            PPOController().load(path, spec)
+    assert not marker.exists()                           # ... and PPOController did not run it
+    saved = trained.save(tmp_path / "policy.ckpt")
+    with zipfile.ZipFile(saved) as archive:
+        manifest = json.loads(archive.read("checkpoint.json"))
+        arrays = archive.read("arrays.npz")
+    manifest["state"]["action_size"] = 3
+    with zipfile.ZipFile(saved, "w") as archive:
+        archive.writestr("checkpoint.json", json.dumps(manifest))
+        archive.writestr("arrays.npz", arrays)
+    with pytest.raises(CheckpointError, match="cannot be rebuilt(?s:.*)size mismatch"):
+        PPOController().load(saved, spec)
 
 
 def test_compare_runs_and_reports_train_env_steps():

@@ -1,4 +1,6 @@
 """The data center on real EnergyPlus: the same contract as the embedded plant."""
+import multiprocessing
+import os
 import threading
 import time
 
@@ -155,15 +157,19 @@ def test_the_building_runs_itself_and_reports_what_it_did():
     env.close()
 
 
-def test_close_stops_a_running_simulation_and_its_thread():
-    before = threading.active_count()
+def test_close_stops_a_running_simulation_and_its_process():
+    threads = threading.active_count()
     env = plants.make("datacenter-eplus", days=3)
     env.reset(seed=0)
     for _ in range(10):
         env.step(HOLD)
-    assert threading.active_count() == before + 1
+    (child,) = multiprocessing.active_children()        # EnergyPlus runs in its own process
+    pid = child.pid
+    assert threading.active_count() == threads          # and in no thread of this one
     env.close()
-    assert threading.active_count() == before
+    assert multiprocessing.active_children() == []
+    with pytest.raises(ProcessLookupError):              # ended and reaped
+        os.kill(pid, 0)
     env.close()                          # closing twice is harmless
 
 

@@ -9,31 +9,33 @@ model with the same zone, fan and node names (``model=``). It shares the embedde
 loading, reward), so every controller and :func:`toolkit.compare` run unchanged and the two
 simulators can be compared in one table.
 
-How a step works: EnergyPlus runs on a worker thread. In the callback before each 15-minute
-zone timestep's heat balance it takes the next action (waiting as long as the controller
-thinks), then writes the supply-fan mass flows and the CPU loading schedule (the scenario's
+How a step works: EnergyPlus runs in a child process of the plant. In the callback before
+each 15-minute zone timestep's heat balance it takes the next action (waiting as long as the
+controller thinks), then writes the supply-fan mass flows and the CPU loading schedule (the scenario's
 seeded loading); after the predictor and the HVAC managers it writes the supply-air set points
 of the four component outlet nodes (and the mixed-air node, less the fan's heat). An action of
 ``None`` (:meth:`DataCenterEplusPlant.step_building_control`) writes nothing: the building's
 own set-point managers, thermostats and VAV boxes run it. Every system timestep it accumulates
 the observed variables weighted by the timestep length, and at the end of the zone timestep it
-hands their interval averages back. A fresh EnergyPlus state and output folder serve each
-episode and are deleted afterwards; a severe or fatal EnergyPlus error becomes
-:class:`EnergyPlusError` with the tail of the error file; the caller's waits for EnergyPlus
-have a timeout; :meth:`close` stops a running simulation and joins its thread. EnergyPlus
-runs in one thread per process at a time (two in one process are not reproducible): run
-parallel episodes in separate processes.
+hands their interval averages back over a pipe (:mod:`plants.child_process`). A fresh
+process, EnergyPlus state and output folder serve each episode and are deleted afterwards; a
+severe or fatal EnergyPlus error becomes :class:`EnergyPlusError` with the tail of the error
+file, and so does EnergyPlus's process dying (a segfault on a malformed model: the message says
+how it ended); the plant's waits for EnergyPlus have a timeout; :meth:`close` stops a running
+simulation and its process. The output folder is removed on close, on an error, on Ctrl-C or
+``SystemExit`` at any point (start-up included), and by the child itself when the plant's
+process is gone.
 """
 from __future__ import annotations
 
 import json
-import queue
-import shutil
-import tempfile
-import threading
+import os
 import re
+import shutil
+import signal
 import subprocess
 import sys
+import tempfile
 from dataclasses import replace
 from functools import lru_cache
 from pathlib import Path
@@ -41,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from ..base import PlantEnv, reject_unknown_options
+from ..child_process import ChildLink, ParentLink, ProcessDied
 from .ite import ITE_CURVES, ITECurve, ite_curve
 from .params import AIR_STARVATION, AIR_STARVATION_TEXT, DataCenterParams
 from .physics import air_demand_model
@@ -266,7 +269,12 @@ def apply_ite_curve(source: dict, curve: ITECurve) -> dict:
 
 
 def load_model_file(path) -> dict:
-    """Read a user's epJSON (or convert an IDF with EnergyPlus itself) into a dict."""
+    """Read a user's epJSON (or convert an IDF with EnergyPlus itself) into a dict.
+
+    The conversion runs in a child process (as episodes do), so an IDF that crashes
+    EnergyPlus is an :class:`EnergyPlusError`; its temporary folder is removed whatever
+    happens, Ctrl-C included.
+    """
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"EnergyPlus model file not found: {path}")
@@ -277,14 +285,17 @@ def load_model_file(path) -> dict:
             raise ValueError(f"{path} is not valid epJSON: {exc}") from None
     if path.suffix.lower() != ".idf":
         raise ValueError(f"{path}: an EnergyPlus model must be .epJSON or .idf")
-    from pyenergyplus.api import EnergyPlusAPI
-    api = EnergyPlusAPI()
     work = Path(tempfile.mkdtemp(prefix="toolkit-idf-"))
     try:
-        state = api.state_manager.new_state()
-        api.runtime.set_console_output_status(state, False)
-        rc = api.runtime.run_energyplus(state, ["--convert-only", "-d", str(work), str(path)])
-        api.state_manager.delete_state(state)
+        link = ParentLink(_convert_idf, (str(path), str(work)), name="EnergyPlus")
+        try:
+            link.start()
+            rc = int(link.receive(timeout=None))
+        except ProcessDied as died:
+            raise EnergyPlusError(f"EnergyPlus's process {died} while reading {path}:\n"
+                                  f"{_error_tail(work)}") from None
+        finally:
+            link.close()
         converted = work / (path.stem + ".epJSON")
         if rc != 0 or not converted.exists():
             raise EnergyPlusError(f"EnergyPlus could not read {path}:\n{_error_tail(work)}")
@@ -293,126 +304,207 @@ def load_model_file(path) -> dict:
         shutil.rmtree(work, ignore_errors=True)
 
 
+def _convert_idf(link: ChildLink, path: str, work: str) -> None:
+    """Child process: convert ``path`` to epJSON in ``work``; answer EnergyPlus's exit code."""
+    from pyenergyplus.api import EnergyPlusAPI
+    api = EnergyPlusAPI()
+    state = api.state_manager.new_state()
+    api.runtime.set_console_output_status(state, False)
+    rc = api.runtime.run_energyplus(state, ["--convert-only", "-d", work, path])
+    link.send(str(rc).encode())
+
+
+# Messages over the pipe (plants.child_process): a tag byte, then raw float64 or text.
+_ACT = b"a"        # plant -> EnergyPlus: the action, 4 float64
+_OWN = b"b"        # plant -> EnergyPlus: run this step on the building's own control
+_OBS = b"o"        # EnergyPlus -> plant: the observed variables, float64
+_FAILED = b"e"     # EnergyPlus -> plant: the text of an EnergyPlusError
+_ENDED = b"d"      # EnergyPlus -> plant: the run period ended before the episode
+_STOP_GRACE = 5.0  # s for EnergyPlus to stop by itself before it is terminated
+
+
 class _Simulation:
-    """One EnergyPlus episode on a worker thread, stepped from the caller's thread."""
+    """One EnergyPlus episode in a child process, stepped by the plant.
+
+    The plant's side: it owns the output folder (created here, removed by :meth:`close`
+    unless ``keep_output``), starts the child, sends actions and receives observations. The
+    child (:func:`_run_episode`) holds the EnergyPlus state and its callbacks.
+    """
 
     def __init__(self, model: dict, weather: str, loading: np.ndarray, n_steps: int,
                  step_timeout: float, keep_output: bool):
-        from pyenergyplus.api import EnergyPlusAPI   # the optional dependency
-
-        ite_of_zone = {ite.get("zone_or_space_name", "").lower(): name for name, ite in
-                       model.get("ElectricEquipment:ITE:AirCooled", {}).items()}
-        self.variables = list(_VARIABLES) + [
-            (name, ite_of_zone.get(zone.lower(), zone)) for name, zone in _SIGNAL_VARIABLES]
-        self.optional = set(range(len(_VARIABLES), len(self.variables)))
-        self.api = EnergyPlusAPI()
-        self.dir = Path(tempfile.mkdtemp(prefix="toolkit-eplus-"))
-        self.model_path = self.dir / "model.epJSON"
-        self.model_path.write_text(json.dumps(model))
-        if str(weather).endswith(".gz"):       # the bundled weather is gzipped; EnergyPlus
-            import gzip                         # reads plain EPW only
-            plain = self.dir / "weather.epw"
-            plain.write_bytes(gzip.decompress(Path(weather).read_bytes()))
-            weather = plain
-        self.weather = weather
-        self.loading = loading
-        self.n_steps = n_steps
         self.timeout = step_timeout
         self.keep_output = keep_output
-        self.actions: queue.Queue = queue.Queue(maxsize=1)
-        self.events: queue.Queue = queue.Queue()
-        self.state = self.api.state_manager.new_state()
-        self.api.runtime.set_console_output_status(self.state, False)
-        self.stopping = threading.Event()
+        self.steps = 0              # zone timesteps simulated so far
+        self.link = None
+        self.dir = Path(tempfile.mkdtemp(prefix="toolkit-eplus-"))
+        try:
+            job = _write_job(self.dir, model, weather, loading, n_steps, keep_output)
+            self.link = ParentLink(_run_episode, (job,), name="EnergyPlus")
+        except BaseException:        # Ctrl-C or SIGTERM while writing: leave nothing behind
+            self.close()
+            raise
+
+    def start(self) -> np.ndarray:
+        """Start EnergyPlus; the observed variables at the start of the run period."""
+        self.link.start()
+        return self._receive("the start of the run period (sizing and warm-up)",
+                             self.timeout * 20)
+
+    def advance(self, action: np.ndarray | None) -> np.ndarray:
+        """Run one zone timestep with ``action``, or with the building's own control (None);
+        return the interval averages of the observed variables."""
+        self.link.send(_OWN if action is None
+                       else _ACT + np.asarray(action, dtype=float).tobytes())
+        values = self._receive(f"zone timestep {self.steps + 1}", self.timeout)
+        self.steps += 1
+        return values
+
+    def close(self) -> None:
+        """End the child and remove the folder (unless ``keep_output``).
+
+        Kept output is worth a graceful stop (EnergyPlus completes its files, ~15 ms);
+        otherwise the child is terminated at once, which also ends one that hangs.
+        """
+        if self.link is not None:
+            self.link.close(grace=_STOP_GRACE if self.keep_output else 0.0)
+        if not self.keep_output:
+            shutil.rmtree(self.dir, ignore_errors=True)
+
+    def _receive(self, what: str, timeout: float) -> np.ndarray:
+        try:
+            message = self.link.receive(timeout)
+        except TimeoutError:
+            raise TimeoutError(f"EnergyPlus did not reach {what} within {timeout:g} s") from None
+        except ProcessDied as died:
+            raise EnergyPlusError(f"EnergyPlus's process {died} before {what}; "
+                                  f"{self._output_note()}:\n{_error_tail(self.dir)}") from None
+        tag, body = message[:1], message[1:]
+        if tag == _OBS:
+            return np.frombuffer(body).copy()
+        if tag == _FAILED:
+            raise EnergyPlusError(body.decode())
+        raise EnergyPlusError(f"EnergyPlus ended before {what} (the run period is shorter "
+                              "than the episode)")
+
+    def _output_note(self) -> str:
+        return (f"its output folder is kept: {self.dir}" if self.keep_output else
+                "its output folder is removed (keep_output=True keeps it)")
+
+
+def _write_job(folder: Path, model: dict, weather: str, loading: np.ndarray, n_steps: int,
+               keep_output: bool) -> dict:
+    """Write the model and plain weather into ``folder``; what the child needs to run them."""
+    model_path = folder / "model.epJSON"
+    model_path.write_text(json.dumps(model))
+    if str(weather).endswith(".gz"):       # the bundled weather is gzipped; EnergyPlus
+        import gzip                         # reads plain EPW only
+        plain = folder / "weather.epw"
+        plain.write_bytes(gzip.decompress(Path(weather).read_bytes()))
+        weather = plain
+    ite_of_zone = {ite.get("zone_or_space_name", "").lower(): name for name, ite in
+                   model.get("ElectricEquipment:ITE:AirCooled", {}).items()}
+    variables = list(_VARIABLES) + [
+        (name, ite_of_zone.get(zone.lower(), zone)) for name, zone in _SIGNAL_VARIABLES]
+    return {"dir": str(folder), "model": str(model_path), "weather": str(weather),
+            "loading": np.asarray(loading, dtype=float), "n_steps": int(n_steps),
+            "variables": variables,
+            "optional": set(range(len(_VARIABLES), len(variables))),
+            "keep_output": bool(keep_output)}
+
+
+def _run_episode(link: ChildLink, job: dict) -> None:
+    """Child process: run one episode; remove its folder when terminated or orphaned.
+
+    A plant that closes normally removes the folder itself, after this process has ended.
+    """
+    folder = Path(job["dir"])
+
+    def on_terminate(signum, frame):
+        if not job["keep_output"]:
+            shutil.rmtree(folder, ignore_errors=True)
+        signal.signal(signum, signal.SIG_DFL)
+        os.kill(os.getpid(), signum)    # end as terminated, so the exit code says so
+
+    # multiprocessing terminates a daemon child when its parent exits without closing it.
+    signal.signal(signal.SIGTERM, on_terminate)
+    try:
+        _EnergyPlusRun(job, link).run()
+    except Exception as exc:
+        link.send(_FAILED + f"{type(exc).__name__} in EnergyPlus's process: {exc}".encode())
+    if link.orphaned and not job["keep_output"]:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+class _EnergyPlusRun:
+    """EnergyPlus's state and the callbacks that serve the plant, in the child process.
+
+    Parameters
+    ----------
+    job : dict
+        From :func:`_write_job`: folder, model and weather paths, the CPU loading per step,
+        the number of steps, the observed variables.
+    link : ChildLink or compatible
+        ``receive()`` gives the plant's next message (None: stop), ``send(bytes)`` answers.
+    """
+
+    def __init__(self, job: dict, link):
+        from pyenergyplus.api import EnergyPlusAPI   # the optional dependency
+        self.api = EnergyPlusAPI()
+        self.link = link
+        self.dir = job["dir"]
+        self.model_path = job["model"]
+        self.weather = job["weather"]
+        self.loading = job["loading"]
+        self.n_steps = job["n_steps"]
+        self.variables = job["variables"]
+        self.optional = job["optional"]
+        self.stopping = False
         self.handles = None
         self.in_run_period = False
         self.step = -1              # zone timestep being simulated (-1: before the first)
         self.action = None
         self.sums = np.zeros(len(self.variables))
         self.hours = 0.0
-        ex, rt, st = self.api.exchange, self.api.runtime, self.state
+
+    def callbacks(self) -> dict:
+        """The callbacks, by the name of the ``api.runtime`` function that registers each."""
+        return {"callback_begin_zone_timestep_before_init_heat_balance":
+                self._on_zone_timestep_begin,
+                "callback_after_predictor_after_hvac_managers": self._on_predictor,
+                "callback_end_system_timestep_after_hvac_reporting": self._on_system_timestep,
+                "callback_end_zone_timestep_after_zone_reporting": self._on_zone_timestep}
+
+    def run(self) -> None:
+        """Run EnergyPlus to the end of the episode (or until stopped); report a failure."""
+        rt = self.api.runtime
+        state = self.api.state_manager.new_state()
+        rt.set_console_output_status(state, False)
         for name, key in self.variables:
-            ex.request_variable(st, name, key)
-        rt.callback_begin_zone_timestep_before_init_heat_balance(st, self._on_zone_timestep_begin)
-        rt.callback_after_predictor_after_hvac_managers(st, self._on_predictor)
-        rt.callback_end_system_timestep_after_hvac_reporting(st, self._on_system_timestep)
-        rt.callback_end_zone_timestep_after_zone_reporting(st, self._on_zone_timestep)
-        self.thread = threading.Thread(target=self._run, name="energyplus", daemon=True)
-
-    # ------------------------------------------------------------------ caller's side
-    def start(self) -> np.ndarray:
-        self.thread.start()
-        return self._wait("the start of the run period (sizing and warm-up)",
-                          self.timeout * 20)
-
-    def advance(self, action: np.ndarray | None) -> np.ndarray:
-        """Run one zone timestep with ``action``, or with the building's own control (None);
-        return the interval averages of the observed variables."""
-        self._put(_BUILDING_CONTROL if action is None else np.asarray(action, dtype=float))
-        return self._wait(f"zone timestep {self.step + 1}", self.timeout)
-
-    def close(self) -> None:
-        if self.thread.is_alive():
-            self.stopping.set()
-            try:
-                self.api.runtime.stop_simulation(self.state)
-            except Exception:       # the state may be gone already
-                pass
-            try:
-                self.actions.put_nowait(None)   # wake a callback waiting for an action
-            except queue.Full:
-                pass
-            self.thread.join(timeout=30)
-        if not self.thread.is_alive() and self.state is not None:
-            self.api.state_manager.delete_state(self.state)
-            self.state = None
-        if not self.keep_output:
-            shutil.rmtree(self.dir, ignore_errors=True)
-
-    def _put(self, action) -> None:
+            self.api.exchange.request_variable(state, name, key)
+        for register, callback in self.callbacks().items():
+            getattr(rt, register)(state, callback)
         try:
-            self.actions.put(action, timeout=self.timeout)
-        except queue.Full:
-            raise TimeoutError("EnergyPlus did not take the action within "
-                               f"{self.timeout:g} s") from None
-
-    def _wait(self, what: str, timeout: float) -> np.ndarray:
-        try:
-            kind, payload = self.events.get(timeout=timeout)
-        except queue.Empty:
-            raise TimeoutError(f"EnergyPlus did not reach {what} within {timeout:g} s") from None
-        if kind == "obs":
-            return payload
-        if kind == "error":
-            raise payload
-        raise EnergyPlusError(f"EnergyPlus ended before {what} (the run period is shorter "
-                              "than the episode)")
-
-    # ------------------------------------------------------------------ worker side
-    def _run(self) -> None:
-        try:
-            rc = self.api.runtime.run_energyplus(
-                self.state, ["-d", str(self.dir), "-w", str(self.weather),
-                             str(self.model_path)])
-        except Exception as exc:        # pragma: no cover - the engine raising is rare
-            self.events.put(("error", EnergyPlusError(f"EnergyPlus raised {exc!r}")))
-            return
-        if self.stopping.is_set():
+            rc = rt.run_energyplus(state, ["-d", self.dir, "-w", self.weather,
+                                           self.model_path])
+        finally:
+            self.api.state_manager.delete_state(state)
+        if self.stopping:
             return
         if rc != 0:
-            self.events.put(("error", EnergyPlusError(
-                f"EnergyPlus failed (exit code {rc}):\n{_error_tail(self.dir)}")))
+            self.link.send(_FAILED + f"EnergyPlus failed (exit code {rc}):\n"
+                           f"{_error_tail(Path(self.dir))}".encode())
         else:
-            self.events.put(("done", None))
+            self.link.send(_ENDED)
 
     def _ready(self, state) -> bool:
         """In the weather-file run period, past warm-up (callbacks also fire during sizing)."""
         if self.in_run_period:
-            return not self.stopping.is_set()
+            return not self.stopping
         ex = self.api.exchange
         self.in_run_period = bool(ex.api_data_fully_ready(state) and not ex.warmup_flag(state)
                                   and ex.kind_of_sim(state) == _RUN_PERIOD_WEATHER)
-        return self.in_run_period and not self.stopping.is_set()
+        return self.in_run_period and not self.stopping
 
     def _bind(self, state) -> None:
         """Look up every handle once; a missing one is an error naming it."""
@@ -474,16 +566,18 @@ class _Simulation:
             if self.handles is None:
                 self._bind(state)
             if self.step < 0:
-                self.events.put(("obs", self._read(state)))
+                self.link.send(_OBS + self._read(state).tobytes())
             self.step += 1
             if self.step >= self.n_steps:
-                self.stopping.set()
-                self.api.runtime.stop_simulation(state)
+                self._stop(state)
                 return
-            # No timeout: a controller may think as long as it needs (close() wakes us).
-            action = self.actions.get()
-            if action is None or self.stopping.is_set():
+            # No timeout: a controller may think as long as it needs.
+            message = self.link.receive()
+            if message is None:         # the plant stops us, or is gone
+                self._stop(state)
                 return
+            action = (_BUILDING_CONTROL if message[:1] == _OWN
+                      else np.frombuffer(message, offset=1))
             self.action = action
             self.sums[:] = 0.0
             self.hours = 0.0
@@ -529,12 +623,16 @@ class _Simulation:
             self._fail(EnergyPlusError(f"zone timestep {self.step} had no system timestep"),
                        state)
             return
-        self.events.put(("obs", self.sums / self.hours))
+        self.link.send(_OBS + (self.sums / self.hours).tobytes())
 
     def _fail(self, exc: Exception, state) -> None:
-        self.events.put(("error", exc if isinstance(exc, (EnergyPlusError, TimeoutError))
-                         else EnergyPlusError(f"{type(exc).__name__} in a callback: {exc}")))
-        self.stopping.set()
+        text = str(exc) if isinstance(exc, EnergyPlusError) else \
+            f"{type(exc).__name__} in a callback: {exc}"
+        self.link.send(_FAILED + text.encode())
+        self._stop(state)
+
+    def _stop(self, state) -> None:
+        self.stopping = True
         self.api.runtime.stop_simulation(state)
 
 
@@ -671,7 +769,7 @@ class DataCenterEplusPlant(PlantEnv):
                                 self.step_timeout, self.keep_output)
         try:
             self._first_obs = self._sim.start()[:5]
-        except Exception:
+        except BaseException:       # an error, Ctrl-C or SystemExit: no process or folder left
             self._stop()
             raise
         return None        # EnergyPlus keeps the true state
@@ -682,7 +780,7 @@ class DataCenterEplusPlant(PlantEnv):
     def _advance(self, action, d):
         try:
             values = self._sim.advance(action)
-        except Exception:
+        except BaseException:
             self._stop()
             raise
         if self._k + 1 >= self.n_steps:     # the episode's last step: release EnergyPlus
@@ -708,7 +806,7 @@ class DataCenterEplusPlant(PlantEnv):
             self._sim = None
 
     def close(self):
-        """Stop a running simulation, join its thread and delete its state and files."""
+        """Stop a running simulation and its process, and delete its files."""
         self._stop()
         super().close()
 

@@ -10,33 +10,40 @@ Measured, each as the median of ``--repeats`` runs timed with ``time.perf_counte
   EnergyPlus state, ``run_energyplus``, deleting the state and the folder.
 - *API*: ``plants.make("datacenter-eplus", city="SF", days=...)``, ``reset`` and ``step`` with
   the rule-based action (16, 16, 7, 7) until truncated. Timed: all of it (``make`` builds the
-  model, ``reset`` writes it and the weather and starts EnergyPlus on its worker thread, every
-  ``step`` is a round trip to the callbacks, the last step stops EnergyPlus and deletes its
-  state and folder).
+  model, ``reset`` writes it and the weather and starts EnergyPlus in its child process, every
+  ``step`` is a round trip over the pipe to the callbacks, the last step ends the process and
+  deletes the folder).
+- *isolation*, what running EnergyPlus in a child process costs (the plant has one code path,
+  so these are micro-measures of its own pieces, :mod:`plants.child_process`): the start of a
+  child until its first answer, forked (the plant's start method on Linux) and spawned, median
+  of ``--starts``; and the pipe's round trip, an action out and an observation of 15 float64
+  back to a child that only answers, median of 5 batches of ``--round-trips``, with its share
+  of the plain run over the same number of steps.
 
 Without the callbacks the plain run's HVAC follows the model's own controls (the 16 °C
 set-point manager and the VAV boxes on the thermostat), so it simulates the same building and
 weather but not exactly the same operation; EnergyPlus's own cost per timestep is nearly the
 same either way. The ratio API / plain is what the Python side adds.
 
-Target: API / plain ≤ 1.5 in wall time (the script prints PASS or FAIL). Process CPU time
-(both threads) is printed too: other processes on the machine stretch wall times, and the API's
-two-thread hand-offs most, while CPU time barely moves. Memory: the process's peak resident set
-(``getrusage`` maxrss) after the runs, and its current resident set after each repeat (a rise
-from repeat to repeat would be a leak of EnergyPlus states).
+Target: API / plain ≤ 1.5 in wall time (the script prints PASS or FAIL). CPU time is printed
+too (this process's and its ended children's, i.e. EnergyPlus's process): other processes on
+the machine stretch wall times, and the API's hand-offs between the two processes most, while
+CPU time barely moves. Memory: this process's peak resident set (``getrusage`` maxrss) after
+the runs, and its current resident set after each repeat.
 
 When the target fails (or with ``--profile``) a diagnosis follows: the plain run's system
-timesteps per zone timestep (one counting callback); the plant's own callbacks run on one thread
-without the queues (private names of :mod:`plants.datacenter.eplus`), which splits the API's time
-into EnergyPlus's extra work under the plant's actuation, the callbacks' Python, and the rest
-(``env.step``, the queues, waiting for the other thread); and cProfile of one API run on both
-threads.
+timesteps per zone timestep (one counting callback); the plant's own callbacks run in this
+process without the pipe (private names of :mod:`plants.datacenter.eplus`), which splits the
+API's time into EnergyPlus's extra work under the plant's actuation, the callbacks' Python, and
+the rest (``env.step``, the pipe, waiting for the other process); and cProfile of one API run
+in both processes.
 
 Usage::
 
     python benchmarks/eplus_speed.py                 # a year, 3 repeats (several minutes)
     python benchmarks/eplus_speed.py --days 30 --repeats 3
     python benchmarks/eplus_speed.py --profile       # ... and the diagnosis even on PASS
+    python benchmarks/eplus_speed.py --days 1 --repeats 1   # quick: mostly the isolation costs
 """
 from __future__ import annotations
 
@@ -44,9 +51,11 @@ import argparse
 import gc
 import gzip
 import json
+import multiprocessing
 import os
 import resource
 import shutil
+import signal
 import statistics
 import tempfile
 import time
@@ -55,6 +64,7 @@ from pathlib import Path
 import numpy as np
 
 import plants
+from plants import child_process
 from plants.datacenter.eplus import prepare_model
 from plants.datacenter.building import build_official_epjson
 from plants.datacenter.eplus import engine_version
@@ -121,15 +131,21 @@ def run_api(days: int) -> int:
     return steps
 
 
+def cpu_time() -> float:
+    """CPU time of this process and of its children that have ended (EnergyPlus's), s."""
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
+
+
 def timed(label: str, run, repeats: int) -> tuple[list[float], list[float]]:
-    """Wall times (perf_counter) and process CPU times (all threads) of ``repeats`` runs, s."""
+    """Wall times (perf_counter) and CPU times (:func:`cpu_time`) of ``repeats`` runs, s."""
     walls, cpus = [], []
     for i in range(repeats):
         gc.collect()
-        c0, t0 = time.process_time(), time.perf_counter()
+        c0, t0 = cpu_time(), time.perf_counter()
         run()
         walls.append(time.perf_counter() - t0)
-        cpus.append(time.process_time() - c0)
+        cpus.append(cpu_time() - c0)
         print(f"  {label} run {i + 1}/{repeats}: {walls[-1]:7.2f} s wall, {cpus[-1]:7.2f} s CPU"
               f"   (RSS now {rss_mib():6.1f} MiB)", flush=True)
     return walls, cpus
@@ -137,7 +153,7 @@ def timed(label: str, run, repeats: int) -> tuple[list[float], list[float]]:
 
 def load_line() -> str:
     """The machine's load: other processes stretch the wall times, and the API's hand-offs
-    between two threads most (each waits for the other to be scheduled)."""
+    between two processes most (each waits for the other to be scheduled)."""
     try:
         one, five, _ = os.getloadavg()
         return f"load average {one:.2f} (1 min), {five:.2f} (5 min) on {os.cpu_count()} CPUs"
@@ -175,44 +191,84 @@ def count_plain_system_timesteps(days: int, epw_gz: str) -> tuple[int, float]:
     return count[0], elapsed
 
 
-def run_callbacks_inline(days: int) -> dict:
-    """Diagnostic: the plant's own EnergyPlus callbacks, but on this thread and without queues.
+def _answer_once(link) -> None:
+    """Child: answer at once, then wait to be stopped (start-up cost)."""
+    link.send(b"ready")
+    link.receive()
 
-    Builds the plant's ``_Simulation`` exactly as ``reset`` does (same model, weather, seeded
-    CPU loading) and runs EnergyPlus on the calling thread with the action queue replaced by
-    the constant rule-based action and the observation queue by a counter. What remains is
-    EnergyPlus under the plant's actuation plus the callbacks' Python; the API run adds the
-    thread hand-offs and ``env.step``. Uses private names of plants.datacenter.eplus.
+
+def _echo(link, size: int) -> None:
+    """Child: answer every message with an observation of ``size`` float64 (the plant's frame)."""
+    from plants.datacenter import eplus as dce
+    frame = dce._OBS + np.zeros(size).tobytes()
+    while link.receive() is not None:
+        link.send(frame)
+
+
+def child_start_ms(method: str, starts: int) -> float:
+    """Median wall time from starting a child with ``method`` to its first answer, ms."""
+    saved = child_process.START_METHOD
+    child_process.START_METHOD = method
+    times = []
+    try:
+        for _ in range(starts):
+            t0 = time.perf_counter()
+            link = child_process.ParentLink(_answer_once, (), "benchmark")
+            link.start()
+            link.receive(60)
+            times.append(1e3 * (time.perf_counter() - t0))
+            link.close(grace=5)
+    finally:
+        child_process.START_METHOD = saved
+    return statistics.median(times)
+
+
+def pipe_round_trip_us(round_trips: int, batches: int = 5) -> float:
+    """Median over ``batches`` of the mean round trip through the plant's pipe, µs.
+
+    As :class:`plants.datacenter.eplus._Simulation` steps: an action of 4 float64 out, an
+    observation of 15 float64 back and decoded; the child only answers.
+    """
+    from plants.datacenter import eplus as dce
+    link = child_process.ParentLink(_echo, (len(dce._VARIABLES) + len(dce._SIGNAL_VARIABLES),),
+                                    "benchmark")
+    link.start()
+    action = dce._ACT + RULE_BASED.tobytes()
+    means = []
+    try:
+        for _ in range(batches):
+            t0 = time.perf_counter()
+            for _ in range(round_trips):
+                link.send(action)
+                np.frombuffer(link.receive(60)[1:]).copy()
+            means.append(1e6 * (time.perf_counter() - t0) / round_trips)
+    finally:
+        link.close(grace=5)
+    return statistics.median(means)
+
+
+def run_callbacks_inline(days: int) -> dict:
+    """Diagnostic: the plant's own EnergyPlus callbacks, but in this process without the pipe.
+
+    Runs the child's side of an episode (``_EnergyPlusRun``, on the job ``reset`` writes: same
+    model, weather, seeded CPU loading) here, its link replaced by one that always gives the
+    rule-based action and counts the observations. What remains is EnergyPlus under the
+    plant's actuation plus the callbacks' Python; the API run adds the pipe, the other
+    process and ``env.step``. Uses private names of plants.datacenter.eplus.
     """
     from plants.datacenter import eplus as dce
 
-    class ConstantAction:
-        def get(self, timeout=None):
-            return RULE_BASED
+    class ConstantLink:
+        observations = 0
 
-        def put(self, *args, **kwargs):
-            pass
+        def receive(self):
+            return dce._ACT + RULE_BASED.tobytes()
 
-        def put_nowait(self, *args):
-            pass
-
-    class Counter:
-        n = 0
-
-        def put(self, item):
-            Counter.n += 1
+        def send(self, message):
+            self.observations += 1
 
     spent = {"begin": 0.0, "predictor": 0.0, "system": 0.0, "zone": 0.0}
     calls = {"begin": 0, "predictor": 0, "system": 0, "zone": 0}
-
-    env = plants.make("datacenter-eplus", city="SF", days=days)
-    # The disturbances reset(seed=0) draws (column 2: the CPU loading), without starting
-    # EnergyPlus.
-    loading = env._draw_disturbances(np.random.default_rng(0))[:, 2].copy()
-    env.close()
-    sim = dce._Simulation(env._epjson, env.weather.path, loading, env.n_steps,
-                          env.step_timeout, False)
-    sim.actions, sim.events = ConstantAction(), Counter()
 
     def timed_callback(key, method):
         def callback(state):
@@ -222,76 +278,88 @@ def run_callbacks_inline(days: int) -> dict:
             calls[key] += 1
         return callback
 
-    # The callbacks were registered in __init__ as bound methods; register timed wrappers
-    # in a fresh state instead.
-    sim.api.state_manager.delete_state(sim.state)
-    sim.state = sim.api.state_manager.new_state()
-    sim.api.runtime.set_console_output_status(sim.state, False)
-    for name, key in dce._VARIABLES:
-        sim.api.exchange.request_variable(sim.state, name, key)
-    rt = sim.api.runtime
-    rt.callback_begin_zone_timestep_before_init_heat_balance(     # takes and writes the action
-        sim.state, timed_callback("begin", sim._on_zone_timestep_begin))
-    rt.callback_after_predictor_after_hvac_managers(
-        sim.state, timed_callback("predictor", sim._on_predictor))
-    rt.callback_end_system_timestep_after_hvac_reporting(
-        sim.state, timed_callback("system", sim._on_system_timestep))
-    rt.callback_end_zone_timestep_after_zone_reporting(
-        sim.state, timed_callback("zone", sim._on_zone_timestep))
-    c0, t0 = time.process_time(), time.perf_counter()
-    sim._run()
-    elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
-    sim.close()
+    class TimedRun(dce._EnergyPlusRun):
+        def callbacks(self):
+            return {name: timed_callback(key, method) for key, (name, method) in
+                    zip(spent, super().callbacks().items())}
+
+    env = plants.make("datacenter-eplus", city="SF", days=days)
+    # The disturbances reset(seed=0) draws (column 2: the CPU loading), without starting
+    # EnergyPlus.
+    loading = env._draw_disturbances(np.random.default_rng(0))[:, 2].copy()
+    env.close()
+    link = ConstantLink()
+    work = Path(tempfile.mkdtemp(prefix="eplus-speed-"))
+    try:
+        job = dce._write_job(work, env._epjson, env.weather.path, loading, env.n_steps, False)
+        run = TimedRun(job, link)
+        c0, t0 = time.process_time(), time.perf_counter()
+        run.run()
+        elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
     return {"elapsed": elapsed, "cpu": cpu, "callbacks": sum(spent.values()), "spent": spent,
-            "calls": calls, "observations": Counter.n}
+            "calls": calls, "observations": link.observations}
 
 
 def profile_api(days: int, top: int = 20) -> None:
-    """cProfile one API run, on the caller's thread and on EnergyPlus's worker thread."""
+    """cProfile one API run, in this process and in EnergyPlus's (forked) child process."""
     import cProfile
     import io
     import pstats
 
     from plants.datacenter import eplus as dce
 
-    worker = cProfile.Profile()
-    original_run = dce._Simulation._run
+    if child_process.START_METHOD != "fork":
+        print("\n(cProfile of the child process needs the fork start method; skipped)")
+        return
+    work = Path(tempfile.mkdtemp(prefix="eplus-speed-"))
+    child_stats = work / "child.pstats"
+    original_run = dce._EnergyPlusRun.run
 
-    def profiled_run(self):          # cProfile profiles only the thread that enables it
-        worker.enable()
-        try:
-            original_run(self)
-        finally:
-            worker.disable()
+    def profiled_run(self):          # runs in the forked child
+        profile = cProfile.Profile()
+
+        def dump_and_exit(signum, frame):   # the plant terminates the child at the end
+            profile.disable()
+            profile.dump_stats(child_stats)
+            os._exit(0)
+
+        signal.signal(signal.SIGTERM, dump_and_exit)
+        profile.enable()
+        original_run(self)
 
     caller = cProfile.Profile()
-    dce._Simulation._run = profiled_run
+    dce._EnergyPlusRun.run = profiled_run
     try:
         caller.enable()
         t0 = time.perf_counter()
         run_api(days)
         elapsed = time.perf_counter() - t0
         caller.disable()
+        print(f"\ncProfile of one API run ({elapsed:.2f} s under the profiler)")
+        for label, profile, sort in (("this process (env.step)", caller, "tottime"),
+                                     ("EnergyPlus's process (callbacks)", child_stats, "tottime"),
+                                     ("EnergyPlus's process (callbacks)", child_stats,
+                                      "cumulative")):
+            text = io.StringIO()
+            stats = pstats.Stats(str(profile) if profile is child_stats else profile,
+                                 stream=text)
+            stats.strip_dirs().sort_stats(sort).print_stats(top)
+            body = text.getvalue()
+            body = body[body.index("   ncalls"):] if "   ncalls" in body else body
+            print(f"\n--- {label}, top {top} by {sort} ---\n{body.rstrip()}")
     finally:
-        dce._Simulation._run = original_run
-    print(f"\ncProfile of one API run ({elapsed:.2f} s under the profiler)")
-    for label, profile, sort in (("caller's thread (env.step)", caller, "tottime"),
-                                 ("EnergyPlus worker thread (callbacks)", worker, "tottime"),
-                                 ("EnergyPlus worker thread (callbacks)", worker, "cumulative")):
-        text = io.StringIO()
-        stats = pstats.Stats(profile, stream=text)
-        stats.strip_dirs().sort_stats(sort).print_stats(top)
-        body = text.getvalue()
-        body = body[body.index("   ncalls"):] if "   ncalls" in body else body
-        print(f"\n--- {label}, top {top} by {sort} ---\n{body.rstrip()}")
+        dce._EnergyPlusRun.run = original_run
+        shutil.rmtree(work, ignore_errors=True)
 
 
 def diagnose(days: int, epw_gz: str, plain: tuple, api: tuple) -> None:
     """Where the API's extra time goes: EnergyPlus's own extra work, callbacks, hand-offs.
 
-    The split uses CPU time (``process_time``, ``thread_time``), which other processes on the
+    The split uses CPU time (:func:`cpu_time`, ``thread_time``), which other processes on the
     machine barely disturb; the API's wall time beyond its CPU time is waiting: the two
-    threads handing each step to each other, or a core taken by another process.
+    processes handing each step to each other, or a core taken by another process.
     """
     steps = days * 96
     print("\n=== diagnosis ===")
@@ -302,7 +370,7 @@ def diagnose(days: int, epw_gz: str, plain: tuple, api: tuple) -> None:
     inline = run_callbacks_inline(days)
     calls, spent = inline["calls"], inline["spent"]
     c_inline, c_cb = inline["cpu"], inline["callbacks"]
-    print(f"the plant's callbacks on one thread, no queues: {inline['elapsed']:.2f} s wall, "
+    print(f"the plant's callbacks in this process, no pipe: {inline['elapsed']:.2f} s wall, "
           f"{c_inline:.2f} s CPU = EnergyPlus {c_inline - c_cb:.2f} + callbacks {c_cb:.2f}; "
           f"{calls['begin'] / steps:.2f} zone-timestep starts (where the action is taken) per "
           "zone timestep; all calls, sizing and warm-up included: "
@@ -314,8 +382,8 @@ def diagnose(days: int, epw_gz: str, plain: tuple, api: tuple) -> None:
              ("EnergyPlus's extra work under the plant's actuation (CPU)",
               (c_inline - c_cb) - c_plain),
              ("the callbacks' Python and ctypes calls (CPU)", c_cb),
-             ("env.step and the queues (CPU; the rest of the API's CPU)", c_api - c_inline),
-             ("waiting: thread hand-offs, other processes (wall - CPU)", w_api - c_api))
+             ("env.step, the pipe, start-up (CPU; the rest of the API's)", c_api - c_inline),
+             ("waiting: hand-offs between processes, others (wall - CPU)", w_api - c_api))
     for label, value in parts:
         print(f"  {label:<62}{value:>8.2f}  ({100 * value / w_api:5.1f} % of "
               f"{w_api:.2f} s wall)")
@@ -328,9 +396,13 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=3, help="runs of each (default 3)")
     parser.add_argument("--profile", action="store_true",
                         help="also diagnose and cProfile (always done when the target fails)")
+    parser.add_argument("--starts", type=int, default=10,
+                        help="child starts timed per start method (default 10)")
+    parser.add_argument("--round-trips", type=int, default=20000,
+                        help="pipe round trips per batch, 5 batches (default 20000)")
     args = parser.parse_args(argv)
-    if args.days < 1 or args.repeats < 1:
-        parser.error("--days and --repeats must be positive")
+    if min(args.days, args.repeats, args.starts, args.round_trips) < 1:
+        parser.error("--days, --repeats, --starts and --round-trips must be positive")
 
     epw_gz = plants.weather.load(city="SF").path
     steps = args.days * 96
@@ -360,10 +432,31 @@ def main(argv=None):
     print(f"memory: peak RSS {peak_after_plain:.1f} MiB after the plain runs, "
           f"{peak_after_api:.1f} MiB after the API runs (getrusage maxrss); "
           f"RSS now {rss_mib():.1f} MiB")
+    isolation(args, t_plain)
     ok = ratio <= TARGET_RATIO
     print(f"target (API / plain <= {TARGET_RATIO}, wall): {'PASS' if ok else 'FAIL'}")
     if args.profile or not ok:
         diagnose(args.days, epw_gz, plain, api)
+
+
+def isolation(args, t_plain: float) -> None:
+    """Print what EnergyPlus's child process costs, against the plain run ``t_plain`` s."""
+    steps = args.days * 96
+    fork = child_start_ms("fork", args.starts) if "fork" in multiprocessing.get_all_start_methods() \
+        else float("nan")
+    spawn = child_start_ms("spawn", args.starts)
+    trip = pipe_round_trip_us(args.round_trips)
+    print(f"\nisolation (EnergyPlus in a child process, start method "
+          f"{child_process.START_METHOD!r}):")
+    print(f"  child start to first answer, median of {args.starts}: fork {fork:.1f} ms, "
+          f"spawn {spawn:.1f} ms; one start is {100 * 1e-3 * fork / t_plain:.2f} % (fork), "
+          f"{100 * 1e-3 * spawn / t_plain:.2f} % (spawn) of the plain run")
+    print(f"  pipe round trip (action out, observation back), median of 5 x "
+          f"{args.round_trips}: {trip:.1f} µs; x {steps} steps = {1e-6 * trip * steps:.2f} s, "
+          f"{100 * 1e-6 * trip * steps / t_plain:.1f} % of the plain run "
+          f"({1e6 * t_plain / steps:.0f} µs per step)")
+    print(load_line())
+
 
 if __name__ == "__main__":
     main()

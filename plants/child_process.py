@@ -11,10 +11,10 @@ the same way, noting that it was orphaned so it can clean up after itself.
 
 Start method: ``fork`` on Linux, ``spawn`` elsewhere. Measured on the 2-core development
 machine (Python 3.11; ``benchmarks/eplus_speed.py`` prints it again): a forked child answers
-its first message after ~10 ms, a spawned one after ~0.5 s (a fresh interpreter importing
-numpy, the plant package and pyenergyplus), which is more than EnergyPlus's own start of a
-1-day episode (~0.3 s). ``forkserver`` (15 ms a child) breaks in any process forked after it
-started its server (``ChildProcessError`` in Python 3.11), which is how sweeps run rollouts.
+its first message after ~4 ms, a spawned one after ~0.25 s (a fresh interpreter importing
+numpy, the plant package and pyenergyplus), nearly EnergyPlus's own start of a 1-day episode
+(~0.3 s). ``forkserver`` (15 ms a child) breaks in any process forked after it started its
+server (``ChildProcessError`` in Python 3.11), which is how sweeps run rollouts.
 Fork is unsafe when the child needs a lock that another of the parent's threads held at the
 fork (torch, BLAS and logging threads); the child here needs none: it runs EnergyPlus (no
 threads or OpenMP of its own: it links only libstdc++, libm and libc), numpy on a few numbers

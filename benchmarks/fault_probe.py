@@ -166,12 +166,10 @@ def _official_model():
 
 
 def _segfaulting_model(work: Path) -> Path:
-    """The official building with a schedule deleted that its objects still reference."""
+    """The official building without the ``LIGHTS-1`` schedule that its lights still name:
+    plain EnergyPlus 25.2 dies of SIGSEGV on it."""
     model = _official_model()
-    schedules = model["Schedule:Compact"]
-    victim = next(name for name in schedules if "ALWAYS" in name.upper()) \
-        if any("ALWAYS" in n.upper() for n in schedules) else next(iter(schedules))
-    del schedules[victim]
+    del model["Schedule:Compact"]["LIGHTS-1"]
     path = work / "crafted.epJSON"
     path.write_text(json.dumps(model))
     return path

@@ -16,7 +16,7 @@ import numpy as np
 
 from .spec import PlantModel, PlantSpec
 
-__all__ = ["PlantEnv", "StatePlant", "reject_unknown_options"]
+__all__ = ["PlantEnv", "StatePlant", "reject_unknown_options", "switch_option"]
 
 
 def reject_unknown_options(kind: str, options: dict, allowed) -> None:
@@ -25,6 +25,15 @@ def reject_unknown_options(kind: str, options: dict, allowed) -> None:
     if unknown:
         raise TypeError(f"{kind} got unknown option(s) {unknown}; "
                         f"valid options are {sorted(allowed)}")
+
+
+def switch_option(kind: str, options: dict, name: str, default: bool = False) -> bool:
+    """The boolean option ``name`` of ``options``; anything but True or False is an error
+    (``"no"`` would otherwise count as true)."""
+    value = options.get(name, default)
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{kind}: {name} must be True or False, got {value!r}")
+    return bool(value)
 
 
 class PlantEnv(gym.Env):

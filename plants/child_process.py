@@ -43,8 +43,16 @@ class ProcessDied(RuntimeError):
     """The child process ended without answering; the message says how it ended."""
 
 
+#: What usually sends a signal that kills a child, for the message.
+_USUAL_CAUSE = {"SIGSEGV": "a crash in compiled code", "SIGBUS": "a crash in compiled code",
+                "SIGABRT": "an abort in compiled code",
+                "SIGKILL": "the out-of-memory killer or a kill -9",
+                "SIGTERM": "someone stopped it"}
+
+
 def how_it_ended(exitcode: int | None) -> str:
-    """Words for a child's ``exitcode``, e.g. "was killed by signal 11 (SIGSEGV)".
+    """Words for a child's ``exitcode``, e.g. "was killed by signal 11 (SIGSEGV: a crash in
+    compiled code)".
 
     Parameters
     ----------
@@ -58,7 +66,8 @@ def how_it_ended(exitcode: int | None) -> str:
             name = signal.Signals(-exitcode).name
         except ValueError:
             name = "an unknown signal"
-        return f"was killed by signal {-exitcode} ({name})"
+        cause = _USUAL_CAUSE.get(name)
+        return f"was killed by signal {-exitcode} ({name}{': ' + cause if cause else ''})"
     return f"exited with status {exitcode}"
 
 

@@ -13,7 +13,6 @@ import controllers
 import plants
 import toolkit
 from controllers.base import BaseController
-from controllers.exploration import SafeExplorationController
 from toolkit import metrics
 from toolkit.compare import RolloutTask, run_task
 from toolkit.rollout import TimeLeft

@@ -12,7 +12,8 @@ import pytest
 
 import toolkit
 from controllers.baselines import RuleBasedController
-from toolkit.isolation import RolloutProcessDied, how_process_ended
+from plants.child_process import how_it_ended
+from toolkit.isolation import RolloutProcessDied
 
 DOOMED_SEED = 5
 
@@ -99,9 +100,9 @@ def test_jobs_must_be_a_positive_integer(jobs):
 
 
 def test_exit_codes_are_put_in_words():
-    assert "SIGSEGV" in how_process_ended(-11)
-    assert "out-of-memory" in how_process_ended(-9)
-    assert "status 3" in how_process_ended(3)
+    assert "SIGSEGV" in how_it_ended(-11)
+    assert "out-of-memory" in how_it_ended(-9)
+    assert "status 3" in how_it_ended(3)
     assert issubclass(RolloutProcessDied, toolkit.RolloutError)
 
 

@@ -6,6 +6,7 @@ import time
 
 import pytest
 
+import plants
 import toolkit
 from toolkit.compare import build_tasks
 from toolkit.store import task_key
@@ -127,3 +128,10 @@ def test_a_switch_option_must_be_a_boolean(name, option):
     with pytest.raises(TypeError, match=f"option '{option}' must be True or False, got 'no'"):
         controllers.make(name, **{option: "no"})
     assert getattr(controllers.make(name, **{option: True}), option) is True
+
+
+@pytest.mark.parametrize("option", ["keep_output", "retag_version"])
+def test_a_plant_switch_option_must_be_a_boolean(option):
+    with pytest.raises(ValueError, match=f"{option} must be True or False, got 'no'"):
+        plants.make("datacenter-eplus", days=1, **{option: "no"})
+    assert plants.make("datacenter-eplus", days=1, **{option: True}) is not None

@@ -14,14 +14,15 @@ is why every rollout gets a fresh one rather than a reused worker.
 from __future__ import annotations
 
 import multiprocessing
-import signal
 import traceback
 from multiprocessing.connection import wait
 from typing import Any, Callable
 
+from plants.child_process import how_it_ended
+
 from .rollout import RolloutError
 
-__all__ = ["RolloutProcessDied", "run_in_processes", "how_process_ended"]
+__all__ = ["RolloutProcessDied", "run_in_processes"]
 
 #: Wall time between two progress messages from a child, s (fewer, larger ticks).
 _TICK_EVERY_S = 0.2
@@ -29,32 +30,6 @@ _TICK_EVERY_S = 0.2
 
 class RolloutProcessDied(RolloutError):
     """The process of one rollout ended without reporting a result or an exception."""
-
-
-def how_process_ended(exitcode: int | None) -> str:
-    """Words for a child's exit code: a signal's name and what usually sends it, or a status.
-
-    Parameters
-    ----------
-    exitcode : int or None
-        ``multiprocessing.Process.exitcode``: negative for a signal, None while it runs.
-    """
-    if exitcode is None:
-        return "is still running"
-    if exitcode < 0:
-        number = -exitcode
-        try:
-            name = signal.Signals(number).name
-        except ValueError:
-            name = f"signal {number}"
-        why = {"SIGSEGV": "a crash in compiled code", "SIGBUS": "a crash in compiled code",
-               "SIGABRT": "an abort in compiled code",
-               "SIGKILL": "the out-of-memory killer or a kill -9",
-               "SIGTERM": "someone stopped it"}.get(name, "")
-        return f"was killed by signal {number} ({name}{': ' + why if why else ''})"
-    if exitcode == 0:
-        return "exited with status 0 without reporting a result"
-    return f"exited with status {exitcode} without reporting a result (os._exit or sys.exit)"
 
 
 class _Ticker:
@@ -186,9 +161,12 @@ def _collect(i, running, tasks, on_done, describe, step_progress) -> None:
             process.join()
             del running[i]
             conn.close()
+            ended = how_it_ended(process.exitcode)
+            if process.exitcode is not None and process.exitcode >= 0:
+                ended += " without reporting a result (os._exit or sys.exit in the rollout)"
             on_done(i, None, RolloutProcessDied(
-                f"the process of {describe(tasks[i])} {how_process_ended(process.exitcode)}; "
-                "the other rollouts are not affected"))
+                f"the process of {describe(tasks[i])} {ended}; the other rollouts are not "
+                "affected"))
             return
         if message[0] == "steps":
             if step_progress is not None:

@@ -15,4 +15,4 @@ from .quality import deviation_percent, open_loop
 
 __all__ = ["DynamicsModel", "Normalizer", "TrainReport", "WindowDataset", "make_states",
            "resolve_device", "train", "ShootingMPC", "PlanResult", "RewardTerms",
-           "DynamicsEnsemble", "combine_reports"]
+           "DynamicsEnsemble", "combine_reports", "deviation_percent", "open_loop"]

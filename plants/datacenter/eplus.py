@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..base import PlantEnv, reject_unknown_options
+from ..base import PlantEnv, reject_unknown_options, switch_option
 from ..child_process import ChildLink, ParentLink, ProcessDied
 from .ite import ITE_CURVES, ITECurve, ite_curve
 from .params import AIR_STARVATION, AIR_STARVATION_TEXT, DataCenterParams
@@ -723,7 +723,8 @@ class DataCenterEplusPlant(PlantEnv):
         if not np.isfinite(self.step_timeout) or self.step_timeout <= 0:
             raise ValueError(f"step_timeout must be a positive number of seconds, got "
                              f"{options.get('step_timeout')!r}")
-        self.keep_output = bool(options.get("keep_output", False))
+        self.keep_output = switch_option("datacenter-eplus", options, "keep_output")
+        retag = switch_option("datacenter-eplus", options, "retag_version")
         super().__init__(days=days, start_day=options.get("start_day", 0), lookahead_steps=96)
         self.scenario = DataCenterScenario(
             **{k: v for k, v in options.items() if k in SCENARIO_OPTIONS},
@@ -737,7 +738,7 @@ class DataCenterEplusPlant(PlantEnv):
         else:
             self.building = "user model"
             source = model if isinstance(model, dict) else load_model_file(model)
-            source = _checked_version(source, self.engine, bool(options.get("retag_version")),
+            source = _checked_version(source, self.engine, retag,
                                       model if not isinstance(model, dict) else "the model")
         self.ite_curve = ite_curve(options.get("ite_curve") or "example")
         # The embedded plant's figures of this building, for the servers' air demand model.

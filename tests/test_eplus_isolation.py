@@ -68,7 +68,8 @@ def test_a_model_that_segfaults_energyplus_is_an_error_naming_the_signal(temp_di
     with pytest.raises(EnergyPlusError) as info:
         env.reset(seed=0)
     message = str(info.value)
-    assert "EnergyPlus's process was killed by signal 11 (SIGSEGV) before the start" in message
+    assert ("EnergyPlus's process was killed by signal 11 (SIGSEGV: a crash in compiled code) "
+            "before the start") in message
     assert "LIGHTS-1, item not found" in message            # the error file's tail
     assert "output folder is removed" in message
     assert left_behind(temp_dir) == ([], [])
@@ -92,7 +93,7 @@ def test_energyplus_killed_mid_episode_is_an_error_at_once(temp_dir, quiet_crash
         env.step(HOLD)
     os.kill(env._sim.link.process.pid, sig)
     start = time.monotonic()
-    with pytest.raises(EnergyPlusError, match=rf"killed by signal {int(sig)} \({sig.name}\) "
+    with pytest.raises(EnergyPlusError, match=rf"killed by signal {int(sig)} \({sig.name}[:)].* "
                                               "before zone timestep 6"):
         env.step(HOLD)
     assert time.monotonic() - start < 10                     # no wait for step_timeout
@@ -210,8 +211,9 @@ def test_an_idf_is_converted_in_a_child_process_that_may_crash(temp_dir, tmp_pat
         os.kill(os.getpid(), signal.SIGSEGV)
 
     monkeypatch.setattr(eplus, "_convert_idf", segfaults)
-    with pytest.raises(EnergyPlusError, match=r"process was killed by signal 11 \(SIGSEGV\) "
-                                              "while reading .*building.idf"):
+    with pytest.raises(EnergyPlusError, match=r"process was killed by signal 11 \(SIGSEGV: a "
+                                              r"crash in compiled code\) while reading "
+                                              r".*building.idf"):
         eplus.load_model_file(idf)
     assert left_behind(temp_dir) == ([], [])
 

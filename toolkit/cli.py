@@ -59,7 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="embedded data center: 'ignore' (default, as EnergyPlus) or "
                       "'recirculate' (air the servers lack is zone air)")
     cmp_.add_argument("--jobs", type=int, default=1,
-                      help="rollouts run at once, each in its own process, so one that crashes fails alone (default 1)")
+                      help="rollouts run at once, each in its own process, so one that "
+                      "crashes fails alone (default 1)")
     cmp_.add_argument("--out", default="results",
                       help="output directory for CSV and plots (default: results/)")
     cmp_.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -75,7 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="result store directory (default: results/)")
     run_on = swp.add_mutually_exclusive_group()
     run_on.add_argument("--jobs", type=int, default=1,
-                        help="rollouts run at once on this machine, each in its own process (default 1)")
+                        help="rollouts run at once on this machine, each in its own "
+                        "process (default 1)")
     run_on.add_argument("--scheduler", default=None,
                         help="address of a dask scheduler to run on, e.g. tcp://10.0.0.5:8786 "
                         "(needs the dask extra)")

@@ -87,9 +87,12 @@ class ParentLink:
 
     def __init__(self, target: Callable, args: tuple, name: str):
         if multiprocessing.current_process().daemon:
-            raise RuntimeError(f"{name} cannot start its process inside a daemonic process "
-                               "(a multiprocessing.Pool worker); run it in a "
-                               "concurrent.futures.ProcessPoolExecutor instead")
+            raise RuntimeError(
+                f"{name} cannot start its process inside a daemonic process (a "
+                "multiprocessing.Pool worker, or a dask worker by default); use a "
+                "concurrent.futures.ProcessPoolExecutor, or start dask workers with "
+                "distributed.worker.daemon: False (environment variable "
+                "DASK_DISTRIBUTED__WORKER__DAEMON=False)")
         context = multiprocessing.get_context(START_METHOD)
         self.name = name
         self.conn, self._child_end = context.Pipe()

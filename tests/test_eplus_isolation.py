@@ -5,6 +5,7 @@ Each test points the temporary folder at its own ``tmp_path`` and checks that no
 """
 import faulthandler
 import json
+import logging
 import multiprocessing
 import os
 import resource
@@ -228,3 +229,28 @@ def test_the_spawn_start_method_gives_the_same_steps(monkeypatch):
     second = [spawned.reset(seed=1)[0]] + [spawned.step(HOLD)[0] for _ in range(4)]
     spawned.close()
     np.testing.assert_array_equal(first, second)
+
+
+def test_on_dask_energyplus_needs_non_daemonic_workers_and_says_so():
+    import dask
+    from dask.distributed import Client, LocalCluster
+
+    def one_day(_):
+        env = plants.make("datacenter-eplus", days=1)
+        try:
+            env.reset(seed=0)
+            return env.step(HOLD)[1]
+        finally:
+            env.close()
+
+    for daemon in (True, False):
+        with dask.config.set({"distributed.worker.daemon": daemon}), \
+                LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                             dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
+                Client(cluster) as client:
+            future = client.submit(one_day, 0)
+            if daemon:
+                with pytest.raises(RuntimeError, match="DASK_DISTRIBUTED__WORKER__DAEMON=False"):
+                    future.result()
+            else:
+                assert np.isfinite(future.result())

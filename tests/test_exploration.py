@@ -194,7 +194,7 @@ class SleepyLearner(BaseController):
 def test_learn_s_times_observe_and_decision_ms_does_not():
     task = RolloutTask("datacenter", SleepyLearner(sleep_s=0.002), {}, "sleepy",
                        toolkit.Scenario(city="SF", days=0.5, train_days=0.5))
-    row, traj = run_task(task)
+    row, traj, _ = run_task(task)
     assert row["learn_s"] >= 96 * 0.002        # both phases count
     assert "learn_ms" not in traj          # a total: trajectories stay reproducible
     assert row["decision_ms_mean"] < 1.0 and row["decision_ms_p95"] < 1.0
@@ -217,10 +217,10 @@ def test_learning_kpis_on_a_hand_made_trajectory():
 
 def test_run_task_reports_the_learning_period():
     base = toolkit.Scenario(city="SF", days=1)
-    row, _ = run_task(RolloutTask("datacenter", "random", {}, "random", base))
+    row = run_task(RolloutTask("datacenter", "random", {}, "random", base)).row
     assert np.isnan(row["learn_envelope_violation"]) and np.isnan(row["learn_peak_temp"])
     learning = dataclasses.replace(base, train_days=2)
-    row, traj = run_task(RolloutTask("datacenter", "random", {}, "random", learning))
+    row, traj, _ = run_task(RolloutTask("datacenter", "random", {}, "random", learning))
     train = traj[traj["phase"] == "train"]
     assert row["learn_peak_temp"] == pytest.approx(train[ZONES].to_numpy().max())
     assert row["learn_peak_temp"] > 35.0

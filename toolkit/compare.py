@@ -13,13 +13,14 @@ import sys
 from concurrent.futures import Executor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any, Callable, Iterable, Mapping, NamedTuple
 
 import pandas as pd
 from tqdm import tqdm   # the text bar: works in terminals and notebooks, no widgets
 
 import controllers as controller_registry
 import plants
+from plants.spec import PlantSpec
 
 from . import metrics
 from .results import ID_COLUMNS, Results
@@ -30,7 +31,8 @@ from .scenario import Scenario
 logger = logging.getLogger(__name__)
 
 __all__ = ["compare", "RolloutTask", "run_task", "run_task_in_worker", "CompareError",
-           "add_regret", "build_tasks", "execute", "assemble", "describe_error", "error_key"]
+           "add_regret", "build_tasks", "execute", "assemble", "describe_error", "error_key",
+           "TaskOutcome"]
 
 
 class CompareError(RuntimeError):
@@ -71,8 +73,17 @@ class RolloutTask:
         return copy.deepcopy(self.controller)   # each rollout starts from the same state
 
 
-def run_task(task: RolloutTask, progress=None) -> tuple[dict, pd.DataFrame]:
-    """Run one task; return its KPI row and its trajectory (with identifying columns).
+class TaskOutcome(NamedTuple):
+    """What one finished task gives: its KPI row, its trajectory (with the identifying
+    columns first) and the spec of the plant it ran on."""
+
+    row: dict
+    trajectory: pd.DataFrame
+    spec: PlantSpec
+
+
+def run_task(task: RolloutTask, progress=None) -> TaskOutcome:
+    """Run one task; return its KPI row, its trajectory and its plant's spec.
 
     The plant's KPIs (:func:`toolkit.metrics.kpis`) come from the scored steps; ``learn_s``
     (time in ``observe``) from all steps, and ``learn_envelope_violation`` /
@@ -99,10 +110,10 @@ def run_task(task: RolloutTask, progress=None) -> tuple[dict, pd.DataFrame]:
     traj.insert(0, "controller", task.label)
     traj.insert(0, "scenario", result.scenario)
     traj.insert(0, "plant", result.spec.name)
-    return row, traj
+    return TaskOutcome(row, traj, result.spec)
 
 
-def run_task_in_worker(task: RolloutTask, progress=None) -> tuple[dict, pd.DataFrame]:
+def run_task_in_worker(task: RolloutTask, progress=None) -> TaskOutcome:
     """:func:`run_task` as shipped to an executor's worker or a rollout's own process.
 
     Worker processes (a dask worker, a spawned pool process) often have no logging set up, so
@@ -252,7 +263,7 @@ def execute(tasks: list[RolloutTask], executor: Executor | None,
         tasks are then run again, each in its own process (:mod:`toolkit.isolation`), so only
         the culprit fails, with an error that says how its process ended.
     on_done : callable
-        ``on_done(index, (row, trajectory), None)`` after a success,
+        ``on_done(index, TaskOutcome, None)`` after a success,
         ``on_done(index, None, exception)`` after a failure; called in this process, in
         completion order.
     step_progress : callable, optional
@@ -306,7 +317,7 @@ def error_key(task: RolloutTask) -> tuple[str, str, str]:
     return (_plant_name(task.plant), task.scenario.name, task.label)
 
 
-def assemble(tasks: list[RolloutTask], outcomes: Mapping[int, tuple], errors: Mapping,
+def assemble(tasks: list[RolloutTask], outcomes: Mapping[int, TaskOutcome], errors: Mapping,
              raise_on_error: bool, note: str = "") -> Results:
     """Gather finished tasks into :class:`Results`, in task order, with the regret columns.
 
@@ -314,7 +325,7 @@ def assemble(tasks: list[RolloutTask], outcomes: Mapping[int, tuple], errors: Ma
     ----------
     tasks : list of RolloutTask
     outcomes : mapping
-        ``{task index: (KPI row, trajectory)}`` of the tasks that finished.
+        ``{task index: TaskOutcome}`` of the tasks that finished.
     errors : mapping
         ``{(plant, scenario, controller): message}`` of the tasks that failed.
     raise_on_error : bool
@@ -323,13 +334,14 @@ def assemble(tasks: list[RolloutTask], outcomes: Mapping[int, tuple], errors: Ma
         A last line for the error message.
     """
     done = sorted(outcomes)
-    rows = [outcomes[i][0] for i in done]
+    rows = [outcomes[i].row for i in done]
     table = pd.DataFrame(rows, columns=None if rows else ID_COLUMNS)
     if rows:
         table = add_regret(table)
-    trajs = [outcomes[i][1] for i in done]
+    trajs = [outcomes[i].trajectory for i in done]
     trajectories = pd.concat(trajs, ignore_index=True) if trajs else pd.DataFrame()
-    results = Results(table, trajectories, errors)
+    specs = {outcomes[i].spec.name: outcomes[i].spec for i in done}
+    results = Results(table, trajectories, errors, specs=specs)
     if errors and raise_on_error:
         listing = "\n".join(f"  {k}: {v}" for k, v in errors.items())
         message = f"{len(errors)} of {len(tasks)} rollouts failed:\n{listing}"

@@ -5,7 +5,9 @@ the observation columns holding the interval averages *over* that step (the resu
 row's action). Every function takes the trajectory and the plant's
 :class:`~plants.spec.PlantSpec` and returns one number.
 
-Definitions (FACTS.md §1 and §5):
+Definitions (daily average power and TVR as in Zhang et al., BuildSys '19, §5.3.2; PUE as
+in the authors' code, github.com/vermouth1992/mbrl-hvac; comfort in K·h and energy in kWh
+as BOPTEST's KPIs):
 
 - ``daily_avg_power_kw``: mean over days of the day's mean total power (all power
   observations), kW.
@@ -39,7 +41,7 @@ __all__ = ["total_power_w", "daily_avg_power_kw", "tvr", "energy_kwh", "hvac_ene
            "comfort_violation_kh", "pue", "ite_air_deficit", "ite_air_deficit_kgs",
            "flow_deficit_share", "clipped_steps", "decision_ms_mean",
            "decision_ms_p95", "envelope_violation", "peak_temp", "learning_kpis",
-           "mean_reward", "kpis", "KPI_FUNCTIONS"]
+           "mean_reward", "kpis", "kpi_units", "KPI_FUNCTIONS"]
 
 
 def _day_index(traj: pd.DataFrame, spec: PlantSpec) -> np.ndarray:
@@ -238,3 +240,27 @@ def kpis(traj: pd.DataFrame, spec: PlantSpec, train_env_steps: int = 0) -> dict:
             raise ValueError(f"plant {spec.name!r} asks for unknown KPI column {column!r}")
     out["mean_reward"] = mean_reward(traj, spec)
     return out
+
+
+def kpi_units(spec: PlantSpec, columns) -> dict:
+    """The unit of each KPI column in ``columns`` for ``spec``'s plant (``"-"`` for a share
+    or a ratio, ``""`` where a column is no KPI of this module).
+
+    Temperature-based KPIs take the unit of the plant's comfort observations (K·h on the data
+    center, °F·h on the single zone); flow-based ones that of its supply flows.
+    """
+    obs_unit = dict(zip(spec.observation_names, spec.observation_units))
+    zone_units = {obs_unit[z] for z in spec.comfort_band}
+    temperature = zone_units.pop() if len(zone_units) == 1 else "temperature unit"
+    degree = "K" if temperature in ("°C", "degC") else temperature
+    action_unit = dict(zip(spec.action_names, spec.action_units))
+    flow = {action_unit.get(supply, "") for _, supply in spec.flow_demand} or {""}
+    fixed = {"daily_avg_power_kw": "kW", "tvr": "-", "energy_kwh": "kWh",
+             "hvac_energy_kwh": "kWh", "comfort_violation_kh": f"{degree}·h", "pue": "-",
+             "ite_air_deficit": "-", "ite_air_deficit_kgs": flow.pop() if len(flow) == 1
+             else "flow unit", "clipped_steps": "steps", "decision_ms_mean": "ms",
+             "decision_ms_p95": "ms", "learn_s": "s", "wall_s": "s", "steps": "steps",
+             "train_env_steps": "steps", "mean_reward": "-",
+             "learn_envelope_violation": "-", "learn_peak_temp": temperature,
+             "regret_vs_oracle": "%", "comfort_regret_kh": f"{degree}·h"}
+    return {c: fixed.get(c, "-" if c.endswith("_deficit") else "") for c in columns}

@@ -9,6 +9,8 @@ import numpy as np
 import pandas as pd
 
 import plants
+from plants.spec import PlantSpec
+from plants.spec_json import spec_from_json, spec_to_json
 
 __all__ = ["Results"]
 
@@ -27,13 +29,52 @@ class Results:
         Every step of every rollout (long format; the identifying columns come first).
     errors : dict
         ``{(plant, scenario, controller): message}`` of rollouts that failed.
+    specs : dict
+        ``{plant name: PlantSpec}`` of the plants in ``table`` (of the last rollout where
+        one plant ran with several options): what the plot and the units read, so results
+        need no plant registry.
     """
 
     def __init__(self, table: pd.DataFrame, trajectories: pd.DataFrame,
-                 errors: dict | None = None):
+                 errors: dict | None = None, specs: dict | None = None):
         self.table = table
         self.trajectories = trajectories
         self.errors = dict(errors or {})
+        self.specs = dict(specs or {})
+
+    def spec(self, plant: str) -> PlantSpec:
+        """The spec of ``plant``, as the results carry it.
+
+        Results saved before specs were kept fall back to the plant registry.
+        """
+        if plant in self.specs:
+            return self.specs[plant]
+        if plant in plants.names():
+            return plants.plant_class(plant).plant_spec
+        raise ValueError(f"these results carry no spec of plant {plant!r} (saved by an older "
+                         "version) and it is not a registered plant")
+
+    def units(self) -> dict:
+        """``{"kpis": {column: unit}, "trajectories": {column: unit}}`` of every column, from
+        the specs; a column that has different units on different plants shows them joined
+        by " | "."""
+        from .metrics import kpi_units
+        from .rollout import trajectory_units
+
+        def merged(per_plant):
+            out = {}
+            for units in per_plant:
+                for column, unit in units.items():
+                    seen = out.setdefault(column, [])
+                    if unit not in seen:
+                        seen.append(unit)
+            return {c: " | ".join(u for u in us if u) for c, us in out.items()}
+
+        names = list(dict.fromkeys(self.table["plant"])) if not self.table.empty else []
+        specs = [self.spec(p) for p in names]
+        return {"kpis": merged(kpi_units(s, self.table.columns) for s in specs),
+                "trajectories": merged(trajectory_units(s, self.trajectories.columns)
+                                       for s in specs)}
 
     def __repr__(self) -> str:
         return (f"Results({len(self.table)} rollouts, {len(self.trajectories)} steps"
@@ -76,7 +117,7 @@ class Results:
             raise ValueError("no successful rollouts to plot")
         plant = plant or self.table["plant"].iloc[0]
         scenario = scenario or self.table.loc[self.table["plant"] == plant, "scenario"].iloc[0]
-        spec = plants.plant_class(plant).plant_spec
+        spec = self.spec(plant)
         traj = self.trajectories[(self.trajectories["plant"] == plant)
                                  & (self.trajectories["scenario"] == scenario)]
         if traj.empty:
@@ -129,7 +170,9 @@ class Results:
 
     # ------------------------------------------------------------------------ save / load
     def save(self, directory) -> Path:
-        """Write ``kpis.csv``, ``trajectories.csv.gz``, ``comparison.png`` and ``errors.json``.
+        """Write ``kpis.csv``, ``trajectories.csv.gz``, ``comparison.png``, ``errors.json``,
+        ``specs.json`` (each plant's spec, :mod:`plants.spec_json`) and ``units.json`` (the
+        unit of every column of both tables, :meth:`units`).
 
         Returns the directory.
         """
@@ -142,6 +185,11 @@ class Results:
         (out / "errors.json").write_text(json.dumps(
             [{"plant": p, "scenario": s, "controller": c, "error": e}
              for (p, s, c), e in self.errors.items()], indent=2))
+        (out / "specs.json").write_text(json.dumps(
+            {name: spec_to_json(spec) for name, spec in self.specs.items()}, indent=1,
+            ensure_ascii=False, allow_nan=False))
+        units = self.units() if not self.table.empty else {"kpis": {}, "trajectories": {}}
+        (out / "units.json").write_text(json.dumps(units, indent=1, ensure_ascii=False))
         if not self.table.empty:
             fig = self.plot()
             fig.savefig(out / "comparison.png", dpi=110)
@@ -168,7 +216,11 @@ class Results:
         if (src / "errors.json").exists():
             for e in json.loads((src / "errors.json").read_text()):
                 errors[(e["plant"], e["scenario"], e["controller"])] = e["error"]
-        return cls(table, trajectories, errors)
+        specs = {}
+        if (src / "specs.json").exists():             # absent in results of older versions
+            specs = {name: spec_from_json(data)
+                     for name, data in json.loads((src / "specs.json").read_text()).items()}
+        return cls(table, trajectories, errors, specs)
 
     @classmethod
     def from_store(cls, store, code_version: str | None = None,
@@ -226,4 +278,10 @@ class Results:
             trajectory = store.trajectory(keys[i])
             trajectory.insert(3, "code_version", table.loc[len(trajs), "code_version"])
             trajs.append(trajectory)
-        return cls(table, pd.concat(trajs, ignore_index=True) if trajs else pd.DataFrame())
+        specs = {}
+        for key in keys:
+            spec = store.spec(key)
+            if spec is not None:
+                specs[spec.name] = spec
+        return cls(table, pd.concat(trajs, ignore_index=True) if trajs else pd.DataFrame(),
+                   specs=specs)

@@ -35,8 +35,8 @@ from plants.spec import PlantSpec, Transition
 from .safety import SafetyLayer, SafetyResult
 from .scenario import Scenario
 
-__all__ = ["rollout", "RolloutResult", "RolloutError", "build_plant", "PROGRESS_LOG_S",
-           "TimeLeft"]
+__all__ = ["rollout", "RolloutResult", "RolloutError", "build_plant", "trajectory_units",
+           "PROGRESS_LOG_S", "TimeLeft"]
 
 logger = logging.getLogger(__name__)
 
@@ -143,6 +143,18 @@ def build_plant(plant, scenario: Scenario):
             takes_args = True
         return plant(**scenario.plant_kwargs()) if takes_args else plant()
     raise TypeError(f"plant must be a registry name or a factory, got {plant!r}")
+
+
+def trajectory_units(spec: PlantSpec, columns) -> dict:
+    """The unit of each trajectory column in ``columns`` (``""`` where it has none or the
+    plant does not say: labels, the phase, disturbances)."""
+    units = {"step": "steps", "time_s": "s", "reward": "-", "intervened": "-",
+             "decision_ms": "ms"}
+    units.update(zip(spec.observation_names, spec.observation_units))
+    units.update(zip(spec.signal_names, spec.signal_units))
+    for name, unit in zip(spec.action_names, spec.action_units):
+        units.update({name: unit, f"{name}_req": unit, f"{name}_applied": unit})
+    return {c: units.get(c, "") for c in columns}
 
 
 def _non_finite(spec: PlantSpec, obs: np.ndarray, reward: float) -> str:

@@ -61,6 +61,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from plants.spec_json import spec_from_json, spec_to_json
+
+from .rollout import trajectory_units
+
 __all__ = ["ResultStore", "StoreDamaged", "is_store", "task_key", "describe_task", "code_version",
            "source_hash", "STORE_FORMAT"]
 
@@ -336,7 +340,7 @@ class ResultStore:
         return len(self.keys())
 
     def put(self, key: str, task: dict, version: str, row: dict,
-            trajectory: pd.DataFrame) -> None:
+            trajectory: pd.DataFrame, spec=None) -> None:
         """Store one finished rollout (trajectory first, then the record that commits it).
 
         Parameters
@@ -351,6 +355,9 @@ class ResultStore:
             The rollout's KPI row (plain numbers and strings; NaN is written as ``null``).
         trajectory : pandas.DataFrame
             Its trajectory; columns of numbers, booleans or strings.
+        spec : PlantSpec, optional
+            The plant's spec, kept in the record (:mod:`plants.spec_json`) with the unit of
+            every trajectory column, so the rollout can be read without the plant registry.
         """
         record_path = self._record_path(key)
         arrays = {name: _column_array(name, trajectory[name]) for name in trajectory.columns}
@@ -362,6 +369,9 @@ class ResultStore:
                   "task": task, "row": _canonical(row, "KPI row"),
                   "columns": list(trajectory.columns),
                   "trajectory_sha256": hashlib.sha256(content).hexdigest(),
+                  **({} if spec is None else
+                     {"spec": spec_to_json(spec),
+                      "units": trajectory_units(spec, trajectory.columns)}),
                   "finished_at": datetime.now(timezone.utc).isoformat(timespec="seconds")}
         record["record_sha256"] = _record_digest(record)
         text = json.dumps(record, indent=1, allow_nan=False).encode()
@@ -396,6 +406,11 @@ class ResultStore:
         """The KPI row of ``key``, with the record's ``null`` values back as NaN."""
         return {name: float("nan") if value is None else value
                 for name, value in self.record(key)["row"].items()}
+
+    def spec(self, key: str):
+        """The plant spec kept with ``key``, or None for a record written without one."""
+        data = self.record(key).get("spec")
+        return None if data is None else spec_from_json(data)
 
     def trajectory(self, key: str) -> pd.DataFrame:
         """The trajectory of ``key``, columns in their original order (not verified)."""

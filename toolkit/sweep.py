@@ -36,7 +36,9 @@ from typing import Any, Mapping
 
 from tqdm import tqdm
 
-from .compare import (RolloutTask, assemble, build_tasks, describe_error, error_key, execute)
+from .compare import (RolloutTask, TaskOutcome, assemble, build_tasks, describe_error,
+                      error_key, execute)
+from .rollout import build_plant
 from .results import Results
 from .scenario import Scenario
 from .store import ResultStore, describe_task, task_key
@@ -393,8 +395,8 @@ class Sweep:
         def on_done(j, outcome, error):
             task, key = self.tasks[todo[j]], self.keys[todo[j]]
             if error is None:
-                row, trajectory = outcome
-                self.store.put(key, describe_task(task), self.code_version, row, trajectory)
+                self.store.put(key, describe_task(task), self.code_version, outcome.row,
+                               outcome.trajectory, outcome.spec)
                 self.ran.append(key)
                 logger.debug("stored %s: %s on %s", key, task.label, task.scenario.name)
             else:
@@ -407,11 +409,20 @@ class Sweep:
             execute([self.tasks[i] for i in todo], executor, on_done, jobs=jobs)
         finally:
             bar.close()
-        outcomes = {i: (self.store.row(k), self.store.trajectory(k))
-                    for i, k in enumerate(self.keys) if k in self.store}
+        outcomes = {i: self._outcome(i, k) for i, k in enumerate(self.keys) if k in self.store}
         note = (f"{len(outcomes)} rollouts are in the store {self.store.path}; a re-run of the "
                 "sweep runs only the missing ones")
         return assemble(self.tasks, outcomes, errors, raise_on_error, note=note)
+
+
+    def _outcome(self, i: int, key: str) -> TaskOutcome:
+        """Task ``i``'s stored outcome; its spec from the plant where the record has none."""
+        spec = self.store.spec(key)
+        if spec is None:                    # recorded before specs were kept
+            env = build_plant(self.tasks[i].plant, self.tasks[i].scenario)
+            spec = env.plant_spec
+            env.close()
+        return TaskOutcome(self.store.row(key), self.store.trajectory(key), spec)
 
 
 def sweep(grid: Mapping, store="results", *, executor: Executor | None = None,

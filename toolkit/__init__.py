@@ -8,6 +8,7 @@
 """
 from .compare import CompareError, RolloutTask, compare, run_task
 from .crossvalidate import CrossValidation, crossvalidate
+from .loop import Step, steps
 from .results import Results
 from .rollout import RolloutError, RolloutResult, build_plant, rollout
 from .safety import SafetyLayer, SafetyResult
@@ -15,6 +16,7 @@ from .scenario import Scenario
 from .store import ResultStore
 from .sweep import Sweep, sweep
 
-__all__ = ["compare", "crossvalidate", "CrossValidation", "rollout", "Scenario", "Results", "SafetyLayer", "SafetyResult",
-           "RolloutResult", "RolloutError", "CompareError", "RolloutTask", "run_task",
-           "build_plant", "sweep", "Sweep", "ResultStore"]
+__all__ = ["compare", "crossvalidate", "CrossValidation", "rollout", "steps", "Step",
+           "Scenario", "Results", "SafetyLayer", "SafetyResult", "RolloutResult",
+           "RolloutError", "CompareError", "RolloutTask", "run_task", "build_plant", "sweep",
+           "Sweep", "ResultStore"]

@@ -59,7 +59,7 @@ class Results:
         the specs; a column that has different units on different plants shows them joined
         by " | "."""
         from .metrics import kpi_units
-        from .rollout import trajectory_units
+        from .trajectory import trajectory_units
 
         def merged(per_plant):
             out = {}

@@ -1,8 +1,9 @@
-"""The one loop that runs a controller on a plant.
+"""A rollout: a fresh plant, the controller reset on it, the loop, the recorded trajectory.
 
-:func:`rollout` resets both, then every step: ``act`` (timed) → safety layer → ``env.step`` →
-``observe``. It records every step in a DataFrame; KPIs are computed from that afterwards, so
-every controller is scored by the same code.
+:func:`rollout` builds the plant for a scenario, resets both, runs the loop of
+:func:`toolkit.loop.steps` (``act`` (timed) → safety layer → ``env.step`` → ``observe``) and
+records every step (:class:`toolkit.trajectory.TrajectoryRecorder`); KPIs are computed from
+that record afterwards, so every controller is scored by the same code.
 
 ``observe`` is timed too (:attr:`RolloutResult.learn_s`): a learner trains and retrains there,
 so its decision time (``decision_ms``, ``act`` only) and its learning time stay apart. The
@@ -19,33 +20,27 @@ from __future__ import annotations
 
 import inspect
 import logging
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-import numpy as np
 import pandas as pd
 
 import controllers as controller_registry
 import plants
-from controllers.base import BaseController
-from plants.spec import PlantSpec, Transition
+from plants.spec import PlantSpec
 
-from .safety import SafetyLayer, SafetyResult
+from .loop import RolloutError, steps
 from .scenario import Scenario
+from .trajectory import TrajectoryRecorder
 
-__all__ = ["rollout", "RolloutResult", "RolloutError", "build_plant", "trajectory_units",
-           "PROGRESS_LOG_S", "TimeLeft"]
+__all__ = ["rollout", "RolloutResult", "RolloutError", "build_plant", "PROGRESS_LOG_S",
+           "TimeLeft"]
 
 logger = logging.getLogger(__name__)
 
 #: Wall time between two progress lines of one rollout in the log, s.
 PROGRESS_LOG_S = 30.0
-
-
-class RolloutError(RuntimeError):
-    """A rollout stopped: the message names the controller, the scenario and the step."""
 
 
 @dataclass
@@ -145,26 +140,6 @@ def build_plant(plant, scenario: Scenario):
     raise TypeError(f"plant must be a registry name or a factory, got {plant!r}")
 
 
-def trajectory_units(spec: PlantSpec, columns) -> dict:
-    """The unit of each trajectory column in ``columns`` (``""`` where it has none or the
-    plant does not say: labels, the phase, disturbances)."""
-    units = {"step": "steps", "time_s": "s", "reward": "-", "intervened": "-",
-             "decision_ms": "ms"}
-    units.update(zip(spec.observation_names, spec.observation_units))
-    units.update(zip(spec.signal_names, spec.signal_units))
-    for name, unit in zip(spec.action_names, spec.action_units):
-        units.update({name: unit, f"{name}_req": unit, f"{name}_applied": unit})
-    return {c: units.get(c, "") for c in columns}
-
-
-def _non_finite(spec: PlantSpec, obs: np.ndarray, reward: float) -> str:
-    """What is not finite in a plant's answer, for an error message."""
-    bad = [nm for nm, v in zip(spec.observation_names, obs) if not math.isfinite(v)]
-    if bad:
-        return f"a non-finite observation of {bad}"
-    return f"a non-finite reward ({reward!r})"
-
-
 def rollout(plant, controller, scenario: Scenario | None = None, *,
             progress: Callable[[int], Any] | None = None, label: str | None = None
             ) -> RolloutResult:
@@ -187,12 +162,7 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     Returns
     -------
     RolloutResult
-        ``trajectory`` columns: ``step``, ``time_s``, one column per observation (interval
-        averages over the step), per applied action, per requested action (``<name>_req``),
-        per disturbance (``d_<name>``), per plant signal (``spec.signal_names``, NaN where
-        the plant reported none), ``reward``, ``intervened``, ``decision_ms`` (``act``
-        wall time, ms) and ``phase`` (``"train"`` during the scenario's learning days, then
-        ``"score"``).
+        Its ``trajectory`` has the columns described in :mod:`toolkit.trajectory`.
 
     Raises
     ------
@@ -223,91 +193,24 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     except Exception as exc:
         env.close()
         raise RolloutError(f"{where}: reset() raised: {type(exc).__name__}: {exc}") from exc
-    safety = SafetyLayer(spec)
-    forecast_steps = int(getattr(controller, "forecast_steps", 0) or 0)
     n = env.n_steps
-    nd = info["disturbance"].shape[0]
-    obs_log = np.empty((n, spec.n_obs))
-    act_log = np.empty((n, spec.n_act))
-    req_log = np.empty((n, spec.n_act))
-    dist_log = np.empty((n, nd))
-    reward_log = np.empty(n)
-    intervened_log = np.zeros(n, dtype=bool)
-    decision_ms = np.empty(n)
-    learn_ns = 0                    # wall time in observe(): a learner's training
-    applied_log = np.empty((n, spec.n_act))
-    signal_log = np.full((n, len(spec.signal_names)), np.nan)
-    previous = np.array(spec.nominal_action, dtype=float)
+    recorder = TrajectoryRecorder(spec, n, env.disturbance_names)
     # A controller that defers to the building (rule-based) lets a plant with a built-in
     # control run itself; on other plants it acts like any controller.
     building_control = bool(getattr(controller, "defers_to_building", False)
                             and getattr(env, "has_building_control", False))
-    # Controllers that keep the base class's no-op observe() skip building Transitions.
-    observes = getattr(type(controller), "observe", None) is not BaseController.observe
+    learn_ns = 0                    # wall time in observe(): a learner's training
     log_every = PROGRESS_LOG_S
     next_log = time.perf_counter() + log_every
     train_steps = int(round(scenario.train_days * 86400.0 / spec.control_interval))
     time_left = TimeLeft(n, train_steps, round(86400.0 / spec.control_interval))
     time_left.mark(0, time.perf_counter())
-    k = 0
     try:
-        for k in range(n):
-            if forecast_steps:
-                info["forecast"] = env.forecast(forecast_steps)
-            if building_control:
-                # The building runs itself: no decision, no safety layer, nothing actuated.
-                decision_ms[k] = 0.0
-                try:
-                    next_obs, reward, terminated, truncated, next_info = \
-                        env.step_building_control()
-                except Exception as exc:
-                    raise RolloutError(f"{where}: plant {spec.name!r} failed at step {k}: "
-                                       f"{type(exc).__name__}: {exc}") from exc
-                requested = np.asarray(next_info["applied_action"], dtype=float)
-                untouched = np.zeros(spec.n_act, dtype=bool)
-                safe = SafetyResult(requested, False, untouched, untouched, untouched)
-            else:
-                t0 = time.perf_counter_ns()
-                try:
-                    requested = controller.act(obs, info)
-                except Exception as exc:
-                    raise RolloutError(f"{where}: act() raised at step {k}: "
-                                       f"{type(exc).__name__}: {exc}") from exc
-                decision_ms[k] = (time.perf_counter_ns() - t0) * 1e-6
-                try:
-                    safe = safety.apply(requested, previous)
-                except (TypeError, ValueError) as exc:
-                    raise RolloutError(f"{where}: unusable action at step {k}: {exc}") from exc
-                try:
-                    next_obs, reward, terminated, truncated, next_info = env.step(safe.action)
-                except Exception as exc:
-                    raise RolloutError(f"{where}: plant {spec.name!r} failed at step {k}: "
-                                       f"{type(exc).__name__}: {exc}") from exc
-            applied_log[k] = next_info.get("applied_action", safe.action)
-            signals = next_info.get("signals")
-            if signals:
-                signal_log[k] = [signals.get(nm, np.nan) for nm in spec.signal_names]
-            next_obs = np.asarray(next_obs, dtype=float)
-            if not (math.isfinite(next_obs.sum()) and math.isfinite(reward)):
-                raise RolloutError(f"{where}: plant {spec.name!r} returned "
-                                   f"{_non_finite(spec, next_obs, reward)} at step {k}; the "
-                                   "rollout stops so that no KPI is computed from it")
-            if observes:
-                t0 = time.perf_counter_ns()
-                try:
-                    controller.observe(Transition(obs, safe.action, reward, next_obs, terminated,
-                                                  truncated, next_info))
-                except Exception as exc:
-                    raise RolloutError(f"{where}: observe() raised at step {k}: "
-                                       f"{type(exc).__name__}: {exc}") from exc
-                learn_ns += time.perf_counter_ns() - t0
-            obs_log[k] = next_obs
-            act_log[k] = safe.action
-            req_log[k] = requested          # as asked, NaN included (shape already checked)
-            dist_log[k] = info["disturbance"]
-            reward_log[k] = reward
-            intervened_log[k] = safe.intervened
-            previous, obs, info = safe.action, next_obs, next_info
+        for step in steps(env, controller, obs, info, n, building_control=building_control,
+                          where=where):
+            recorder.record(step)
+            learn_ns += step.observe_ns
+            k = step.k
             if (k + 1) % 96 == 0:
                 if progress is not None:
                     progress(96)
@@ -318,33 +221,17 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
                     logger.info("%s: step %d/%d (%.0f %%), %.0f s elapsed, about %.1f s left",
                                 where, k + 1, n, 100.0 * (k + 1) / n, now - start_wall,
                                 time_left.seconds_left())
-            if terminated or truncated:
-                break
     except BaseException:
         env.close()     # a simulator process or thread must not outlive its rollout
         raise
-    used = k + 1
+    used = recorder.used
     if progress is not None and used % 96:
         progress(used % 96)
     env.close()
     wall = time.perf_counter() - start_wall
     if wall >= log_every:
         logger.info("%s: finished %d steps in %.0f s", where, used, wall)
-    dt = spec.control_interval
-    steps = np.arange(used)
-    columns = {"step": steps, "time_s": env.start_day * 86400.0 + steps * dt}
-    columns.update({nm: obs_log[:used, i] for i, nm in enumerate(spec.observation_names)})
-    columns.update({nm: act_log[:used, i] for i, nm in enumerate(spec.action_names)})
-    columns.update({f"{nm}_req": req_log[:used, i] for i, nm in enumerate(spec.action_names)})
-    columns.update({f"{nm}_applied": applied_log[:used, i]
-                    for i, nm in enumerate(spec.action_names)})
-    columns.update({nm: signal_log[:used, i] for i, nm in enumerate(spec.signal_names)})
-    dnames = env.disturbance_names
-    columns.update({f"d_{nm}": dist_log[:used, i] for i, nm in enumerate(dnames)})
-    columns.update(reward=reward_log[:used], intervened=intervened_log[:used],
-                   decision_ms=decision_ms[:used])
-    columns["phase"] = np.where(steps < train_steps, "train", "score")
-    traj = pd.DataFrame(columns)
+    traj = recorder.frame(env.start_day * 86400.0, train_steps)
     return RolloutResult(trajectory=traj, spec=spec, controller=name, scenario=scenario.name,
                          train_env_steps=int(getattr(controller, "train_env_steps", 0) or 0),
                          wall_s=time.perf_counter() - start_wall, learn_s=learn_ns * 1e-9)

@@ -63,7 +63,7 @@ import pandas as pd
 
 from plants.spec_json import spec_from_json, spec_to_json
 
-from .rollout import trajectory_units
+from .trajectory import trajectory_units
 
 __all__ = ["ResultStore", "StoreDamaged", "is_store", "task_key", "describe_task", "code_version",
            "source_hash", "STORE_FORMAT"]

@@ -15,7 +15,6 @@ import toolkit
 from controllers.neural.checkpoint import CheckpointError
 from controllers.neural.dagger import DAggerController
 from controllers.neural.mbrl import MBRLController
-from plants.spec import Transition
 
 SMALL = dict(init_steps=96 * 2, epochs=2, candidates=128, window=5, horizon=3, hidden=8,
              dataset_days=3, retrain_every_days=1, device="cpu", threads=1)
@@ -32,15 +31,8 @@ def _continue(ctrl, trajectory, start):
     obs, info = env.reset(seed=SCENARIO.seed)
     for k in range(start):
         obs, _, _, _, info = env.step(recorded[k])
-    safety = toolkit.SafetyLayer(spec)
-    previous = recorded[start - 1]
-    applied = []
-    for _ in range(start, env.n_steps):
-        safe = safety.apply(ctrl.act(obs, info), previous)
-        next_obs, reward, term, trunc, next_info = env.step(safe.action)
-        ctrl.observe(Transition(obs, safe.action, reward, next_obs, term, trunc, next_info))
-        applied.append(safe.action)
-        previous, obs, info = safe.action, next_obs, next_info
+    applied = [step.safe.action for step in toolkit.steps(
+        env, ctrl, obs, info, env.n_steps - start, previous=recorded[start - 1])]
     return np.array(applied), names
 
 

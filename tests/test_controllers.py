@@ -6,7 +6,6 @@ import controllers
 import plants
 import toolkit
 from controllers.base import Controller
-from plants.spec import Transition
 
 
 # Learners at test size: their defaults are the paper's (PPO trains ~20 simulated years).
@@ -67,13 +66,10 @@ def test_controller_follows_the_protocol(controller_name, env):
     model = _model_for(ctrl, env)
     obs, info = env.reset(seed=0)
     ctrl.reset(spec, model, 0)
-    for _ in range(5):
-        action = np.asarray(ctrl.act(obs, info), dtype=float)
+    for step in toolkit.steps(env, ctrl, obs, info, 5):
+        action = np.asarray(step.requested, dtype=float)
         assert action.shape == (spec.n_act,)
         assert np.all(np.isfinite(action))
-        next_obs, reward, term, trunc, next_info = env.step(action)
-        ctrl.observe(Transition(obs, action, reward, next_obs, term, trunc, next_info))
-        obs, info = next_obs, next_info
     assert ctrl.train_env_steps >= 0
 
 
@@ -84,12 +80,7 @@ def test_controller_is_deterministic_for_a_seed(controller_name, env):
         model = _model_for(ctrl, env)
         obs, info = env.reset(seed=2)
         ctrl.reset(env.plant_spec, model, 2)
-        out = []
-        for _ in range(5):
-            a = ctrl.act(obs, info)
-            obs, _, _, _, info = env.step(a)
-            out.append(a)
-        return np.array(out)
+        return np.array([step.requested for step in toolkit.steps(env, ctrl, obs, info, 5)])
 
     np.testing.assert_array_equal(actions(), actions())
 

@@ -148,14 +148,9 @@ def test_protocol_label_every_and_sensor_fault():
     ctrl = DAggerController(**dict(SMALL, label_every=3, label_capacity=10_000))
     obs, info = env.reset(seed=1)
     ctrl.reset(env.plant_spec, None, 1)
-    for _ in range(env.n_steps):
-        action = ctrl.act(obs, info)
-        assert action.shape == (SPEC.n_act,) and np.all(np.isfinite(action))
-        next_obs, reward, term, trunc, next_info = env.step(action)
-        ctrl.observe(Transition(obs, action, reward, next_obs, term, trunc, next_info))
-        obs, info = next_obs, next_info
-        if term or trunc:
-            break
+    for step in toolkit.steps(env, ctrl, obs, info):
+        assert step.requested.shape == (SPEC.n_act,) and np.all(np.isfinite(step.requested))
+    action, obs, info = step.safe.action, step.next_obs, step.next_info
     pol = [e for e in ctrl.log if e["phase"] == "policy"]
     assert len(pol) == 96
     labelled = [np.isfinite(e["mpc_ms"]) for e in pol]

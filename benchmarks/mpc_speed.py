@@ -14,7 +14,7 @@ Measured on the data center (SF, from 1 January) in closed loop, horizon 24 step
 - ``act``: the controller's whole decision as :func:`toolkit.rollout` times it (estimator,
   relinearisation, parameter update and the warm solve; the extra cold and rebuilt solves
   of this benchmark are taken out).
-- the nonlinear oracle (``controllers.nonlinear_mpc.NonlinearMPCController``, "nonlinear-mpc")
+- the nonlinear oracle (``controllers.mpc.nonlinear.NonlinearMPCController``, "nonlinear-mpc")
   when it exists: its ``act`` time over a shorter run.
 
 "solve" is the wall time of ``problem.solve`` (cvxpy's parameter mapping, OSQP, unpacking);
@@ -42,7 +42,9 @@ import cvxpy as cp           # noqa: E402
 import numpy as np           # noqa: E402
 
 import toolkit               # noqa: E402
-from controllers.linear_mpc import DEFAULT_SOLVER_OPTIONS, LinearMPCController  # noqa: E402
+from controllers.mpc.linear import LinearMPCController  # noqa: E402
+from controllers.mpc.models import LinearizationSource  # noqa: E402
+from controllers.mpc.qp import DEFAULT_SOLVER_OPTIONS  # noqa: E402
 
 TARGET_MS = 5.0
 
@@ -100,7 +102,8 @@ def _ms(values):
 def linear(days: float, horizon: int, operating_point):
     opts = {"horizon": horizon}
     if operating_point is not None:
-        opts["operating_point"] = None if operating_point == "nominal" else operating_point
+        opts["model_source"] = LinearizationSource(
+            operating_point=None if operating_point == "nominal" else operating_point)
     ctrl = _TimedMPC(**opts)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -118,10 +121,10 @@ def linear(days: float, horizon: int, operating_point):
 
 def nonlinear(days: float):
     try:
-        module = importlib.import_module("controllers.nonlinear_mpc")
+        module = importlib.import_module("controllers.mpc.nonlinear")
         cls = getattr(module, "NonlinearMPCController")
     except (ImportError, AttributeError) as exc:
-        return None, f"nonlinear oracle: controllers/nonlinear_mpc.py with " \
+        return None, f"nonlinear oracle: controllers/mpc/nonlinear.py with " \
                      f"NonlinearMPCController is missing ({type(exc).__name__}: {exc})"
     ctrl = cls()
     result = toolkit.rollout("datacenter", ctrl, toolkit.Scenario(city="SF", days=days))

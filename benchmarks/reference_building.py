@@ -35,6 +35,7 @@ import pandas as pd                                # noqa: E402
 
 import plants                                      # noqa: E402
 import toolkit                                     # noqa: E402
+from controllers.mpc.models import ARXSource       # noqa: E402
 from plants.datacenter.eplus import engine_version  # noqa: E402
 from plants.datacenter.reference import check_sequences, load_official_example  # noqa: E402
 from toolkit.reproduction import add_saving        # noqa: E402
@@ -98,8 +99,8 @@ def run_main(out: Path, executor, plants_=PLANTS, names=MAIN_CONTROLLERS,
             ctrls = {"rule-based": "rule-based", "pid": "pid", "linear-mpc": "linear-mpc",
                      "mbrl": ("mbrl", mbrl), "mbrl-dagger": ("mbrl-dagger", mbrl)}
             if "linear-mpc ARX-offline" in names:
-                ctrls["linear-mpc ARX-offline"] = ("linear-mpc", {
-                    "model_source": "arx", "identification_data": identification_week(plant, city)})
+                ctrls["linear-mpc ARX-offline"] = ("linear-mpc", {"model_source": ARXSource(
+                    data=identification_week(plant, city))})
             ctrls = {name: ctrls[name] for name in names}
             scenario = toolkit.Scenario(city=city, days=days, train_days=train_days)
             results = toolkit.compare(plant, ctrls, [scenario], executor=executor)

@@ -10,8 +10,11 @@ import scipy.linalg
 import controllers
 import plants
 import toolkit
-from controllers.arx import ARXModel, arx_from_trajectory, fit_arx
-from controllers.linear_mpc import SOLVED, LinearMPCController
+from controllers.mpc.arx import ARXModel, arx_from_trajectory, fit_arx
+from controllers.mpc.linear import LinearMPCController
+from controllers.mpc.models import (ARXSource, LinearizationSource, ModelSource,
+                                    PredictionModel)
+from controllers.mpc.qp import SOLVED
 from plants.spec import PlantModel, PlantSpec
 from toolkit import metrics
 from toolkit.calibration import ReplayController, random_safe_actions
@@ -79,7 +82,8 @@ def _linear_plant(Ac, Bc, dt=1.0, name="linear-test", measured=None):
 @pytest.mark.parametrize("operating_point", ["current", None])
 def test_problem_is_dpp_and_built_once(plant, operating_point):
     env = plants.make(plant, days=1)
-    ctrl = LinearMPCController(operating_point=operating_point)
+    ctrl = LinearMPCController(
+        model_source=LinearizationSource(operating_point=operating_point))
     ctrl.reset(env.plant_spec, env.model(), seed=0)
     problem = ctrl.mpc.problem
     assert problem.is_dpp()
@@ -98,17 +102,29 @@ def test_options_are_checked():
         LinearMPCController(horizn=12)
     with pytest.raises(ValueError, match="model_source"):
         LinearMPCController(model_source="neural")
-    with pytest.raises(ValueError, match="linearization"):
-        LinearMPCController(model_source="arx", estimator="kalman")
     with pytest.raises(ValueError, match="horizon"):
         LinearMPCController(horizon=0)
     assert LinearMPCController(model_source="arx").needs_model is False
     assert LinearMPCController().needs_model is False             # "auto": ARX without one
+    assert LinearMPCController(model_source="linearization").needs_model is True
+    assert LinearMPCController(model_source=LinearizationSource()).needs_model is True
+    # Each source has its own options: an estimator is no option of the ARX source, nor of
+    # the controller itself.
+    with pytest.raises(TypeError, match="estimator"):
+        ARXSource(estimator="kalman")
+    with pytest.raises(TypeError, match="unknown option"):
+        LinearMPCController(estimator="kalman")
     with pytest.raises(ValueError, match="warmup must be 'safe-exploration' or 'dither'"):
-        LinearMPCController(warmup="prbs")
-    env = plants.make("datacenter", days=1)
+        ARXSource(warmup="prbs")
+    with pytest.raises(ValueError, match="ARX order na must be an integer >= 1"):
+        ARXSource(orders=(0, 1, 0))
+    with pytest.raises(ValueError, match=r"orders must be \(na, nb, nd_lags\)"):
+        ARXSource(orders=2)
+    with pytest.raises(ValueError, match="warmup_steps"):
+        ARXSource(warmup_steps=0)
     with pytest.raises(ValueError, match="operating_point"):
-        LinearMPCController(operating_point="somewhere").reset(env.plant_spec, env.model())
+        LinearizationSource(operating_point="somewhere")
+    env = plants.make("datacenter", days=1)
     with pytest.raises(ValueError, match="comfort outputs"):
         LinearMPCController(comfort_band={"T_attic": (20, 25)}).reset(env.plant_spec,
                                                                        env.model())
@@ -116,6 +132,23 @@ def test_options_are_checked():
 
 def test_registered():
     assert isinstance(controllers.make("linear-mpc"), LinearMPCController)
+
+
+def test_model_sources_follow_the_protocol():
+    env = plants.make("single-zone", days=1)
+    spec, model = env.plant_spec, env.model()
+    outputs = ("T3", "P_fan", "P_chw")
+    for source in (LinearizationSource(), ARXSource()):
+        assert isinstance(source, ModelSource)
+        built = source.build(spec, model if source.needs_model else None, owner="test",
+                             outputs=outputs)
+        assert isinstance(built, PredictionModel)
+    # "auto" picks the linearisation where the plant has a model, else ARX
+    ctrl = LinearMPCController()
+    ctrl.reset(spec, model, 0)
+    assert ctrl.source_kind == "linearization" and ctrl.controllability.full
+    ctrl.reset(spec, None, 0)
+    assert ctrl.source_kind == "arx" and not ctrl.source.ready and ctrl.mpc is None
 
 
 # ------------------------------------------------------------ closed-loop constraints
@@ -132,7 +165,7 @@ def test_bounds_and_rate_limits_hold_every_step(plant, days, scenario):
 
 
 def test_kalman_estimator_plugs_in():
-    ctrl = LinearMPCController(estimator="kalman")
+    ctrl = LinearMPCController(model_source=LinearizationSource(estimator="kalman"))
     result = _rollout("single-zone", ctrl, 0.02)
     _assert_safe(result)
     assert "load_hat" in ctrl.log[-1]
@@ -147,8 +180,10 @@ def test_unconstrained_long_horizon_mpc_matches_lqr():
     model, spec = _linear_plant(Ac, Bc, dt=1.0)
     Q, R = np.diag([2.0, 1.0]), np.diag([0.5, 1.5])
     ctrl = LinearMPCController(objective="tracking", track=("x0", "x1"),
-                               target={"x0": 0.0, "x1": 0.0}, Q=Q, R=R, estimator=None,
-                               operating_point=None, horizon=80, move_weight=0.0,
+                               target={"x0": 0.0, "x1": 0.0}, Q=Q, R=R,
+                               model_source=LinearizationSource(operating_point=None,
+                                                                estimator=None),
+                               horizon=80, move_weight=0.0,
                                bias_gain=0.0, comfort_band={},
                                solver_options={"eps_abs": 1e-10, "eps_rel": 1e-10,
                                                "max_iter": 100000})
@@ -167,7 +202,8 @@ def test_uncontrollable_linearisation_is_reported_at_reset():
     # The input drives x0 only, and x1 is not coupled to it.
     model, spec = _linear_plant([[-0.3, 0.0], [0.0, -0.5]], [[1.0], [0.0]])
     ctrl = LinearMPCController(objective="tracking", track=("x0",), target={"x0": 0.0},
-                               estimator=None, comfort_band={})
+                               model_source=LinearizationSource(estimator=None),
+                               comfort_band={})
     with pytest.raises(ValueError, match="uncontrollable.*x1"):
         ctrl.reset(spec, model)
 
@@ -234,7 +270,7 @@ def test_arx_from_trajectory_names_columns():
     ("single-zone", 0.25, 0.1, {}), ("datacenter", 7, 1.0, SF)])
 def test_arx_model_source_runs_without_a_plant_model(plant, id_days, days, scenario):
     traj = _identification_data(plant, id_days, **scenario)
-    ctrl = LinearMPCController(model_source="arx", identification_data=traj)
+    ctrl = LinearMPCController(model_source=ARXSource(data=traj))
     result = _rollout(plant, ctrl, days, **scenario)
     assert ctrl.model is None                     # needs_model False: rollout passed none
     _assert_safe(result)
@@ -247,7 +283,7 @@ def test_arx_model_source_runs_without_a_plant_model(plant, id_days, days, scena
 def test_arx_model_source_runs_on_energyplus():
     # EnergyPlus has no equations: identify on a week of safe random moves, control two days.
     traj = _identification_data("datacenter-eplus", 7, start_day=14, **SF)
-    ctrl = LinearMPCController(model_source="arx", identification_data=traj)
+    ctrl = LinearMPCController(model_source=ARXSource(data=traj))
     result = _rollout("datacenter-eplus", ctrl, 2, **SF)
     assert ctrl.model is None
     _assert_safe(result)
@@ -260,10 +296,11 @@ def test_arx_model_source_runs_on_energyplus():
     assert np.all(np.abs(traj[["T_west", "T_east"]].iloc[8:].mean() - 23.5) < 0.3)
 
 
-def test_plain_linear_mpc_identifies_arx_by_itself_on_energyplus():
-    ctrl = LinearMPCController(warmup_steps=96, horizon=8)
+def test_linear_mpc_identifies_arx_by_itself_on_energyplus():
+    ctrl = LinearMPCController(model_source=ARXSource(warmup_steps=96), horizon=8)
     result = _rollout("datacenter-eplus", ctrl, 2, **SF)
     assert ctrl.source_kind == "arx" and ctrl.arx is not None
+    assert ctrl.log[95]["status"] == "warmup" and ctrl.log[96]["status"] in SOLVED
     # the warm-up explores safely: both rooms inside the A1 envelope, inputs moving
     warm = result.trajectory.iloc[:96]
     assert warm[["T_west", "T_east"]].max().max() < 32.0
@@ -274,7 +311,7 @@ def test_plain_linear_mpc_identifies_arx_by_itself_on_energyplus():
 
 
 def test_arx_online_identification_after_warmup():
-    ctrl = LinearMPCController(model_source="arx", warmup_steps=120, horizon=12)
+    ctrl = LinearMPCController(model_source=ARXSource(warmup_steps=120), horizon=12)
     result = _rollout("single-zone", ctrl, 200 / 1440)
     statuses = [e["status"] for e in ctrl.log]
     assert statuses[:120] == ["warmup"] * 120 and all(s in SOLVED for s in statuses[120:])

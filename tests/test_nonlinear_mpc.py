@@ -11,7 +11,7 @@ import controllers
 import plants
 import toolkit
 from controllers.base import Controller
-from controllers.nonlinear_mpc import (ACCEPTED_STATUSES, NonlinearMPCController,
+from controllers.mpc.nonlinear import (ACCEPTED_STATUSES, NonlinearMPCController,
                                        radau_coefficients)
 
 DC_SCENARIO = toolkit.Scenario(city="SF", days=2)

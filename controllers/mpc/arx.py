@@ -1,4 +1,4 @@
-"""Linear ARX models identified by least squares from logged plant data.
+"""Linear ARX models fitted by least squares to logged plant data.
 
 What a user has on a real building (and on EnergyPlus, which exposes no equations) is a log of
 sensor readings, actuator commands and the measured weather: :func:`fit_arx` turns such a log
@@ -30,10 +30,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .linearize import DiscreteLinearModel
+from ..linearize import DiscreteLinearModel
 
 __all__ = ["ARXModel", "fit_arx", "arx_from_trajectory", "default_arx_outputs",
-           "UNMEASURED_DISTURBANCES"]
+           "check_orders", "UNMEASURED_DISTURBANCES"]
 
 #: Disturbances of each plant family that no sensor of a real installation reads; the ARX fit
 #: leaves them out by default (the linearisation route estimates them as loads instead).
@@ -300,7 +300,9 @@ def _regressors(y, u, d, na, nb, nd_lags):
     return np.hstack(cols)
 
 
-def _check_orders(na, nb, nd_lags):
+def check_orders(na, nb, nd_lags):
+    """``(na, nb, nd_lags)`` as integers; ValueError unless ``na, nb >= 1`` and
+    ``nd_lags >= 0``."""
     for what, v, least in (("na", na, 1), ("nb", nb, 1), ("nd_lags", nd_lags, 0)):
         if int(v) != v or v < least:
             raise ValueError(f"ARX order {what} must be an integer >= {least}, got {v!r}")
@@ -356,7 +358,7 @@ def fit_arx(y, u, d=None, na: int = 2, nb: int = 2, nd_lags: int = 1, *,
     do not vary get coefficient 0 (the intercept holds their effect). The fit is the
     equation-error (one-step) fit: unbiased for noise-free data or white equation noise.
     """
-    na, nb, nd_lags = _check_orders(na, nb, nd_lags)
+    na, nb, nd_lags = check_orders(na, nb, nd_lags)
     y, u, d = _as_data(y, u, d, nd_lags)
     phi = _regressors(y, u, d, na, nb, nd_lags)
     target = y[max(na, nb - 1, nd_lags - 1):]

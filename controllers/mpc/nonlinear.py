@@ -116,9 +116,9 @@ import time
 import casadi as ca
 import numpy as np
 
-from .base import BaseController
-from .estimators import make_estimator, observation_timing, typical_scale
-from .linearize import continuous_jacobians, jacobian_function, sensor_outputs
+from ..base import BaseController
+from ..estimators import make_estimator, observation_timing, typical_scale
+from ..linearize import continuous_jacobians, jacobian_function, sensor_outputs
 
 __all__ = ["NonlinearMPCController", "DEFAULT_HORIZON", "ACCEPTED_STATUSES",
            "radau_coefficients"]

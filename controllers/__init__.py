@@ -2,7 +2,7 @@
 
 >>> import controllers
 >>> controllers.names()
-['constant', 'rule-based', 'random', 'safe-exploration', 'pid', 'lqr', 'lqr+observer', 'lqr+kalman', 'linear-mpc', 'nonlinear-mpc', 'mbrl', 'mbrl-dagger', 'ppo']
+['constant', 'rule-based', 'random', 'safe-exploration', 'pid', 'lqr', 'lqr+kalman', 'linear-mpc', 'nonlinear-mpc', 'mbrl', 'mbrl-dagger', 'ppo']
 >>> ctrl = controllers.make("pid", kp=0.5)
 
 Every controller follows :class:`~controllers.base.Controller`: ``reset(spec, model, seed)``,
@@ -29,7 +29,6 @@ _REGISTRY = {
     "safe-exploration": "controllers.exploration:SafeExplorationController",
     "pid": "controllers.pid:PIDController",
     "lqr": "controllers.lqr:LQRController",
-    "lqr+observer": "controllers.lqr:LQRObserverController",
     "lqr+kalman": "controllers.lqr:LQRKalmanController",
     "linear-mpc": "controllers.mpc.linear:LinearMPCController",
     "nonlinear-mpc": "controllers.mpc.nonlinear:NonlinearMPCController",

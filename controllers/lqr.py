@@ -35,9 +35,8 @@ an integrator channel does not integrate while an input it drives is held by a b
 rate limit and the integration would push it further. The output is limited to the bounds and
 the rate limits around ``info["previous_action"]``, so the safety layer does not intervene.
 
-Controllers: ``lqr`` (:class:`LQRController`, default estimator ``"observer"``),
-``lqr+observer`` (:class:`LQRObserverController`) and ``lqr+kalman``
-(:class:`LQRKalmanController`, the extended Kalman filter).
+Controllers: ``lqr`` (:class:`LQRController`, on the reduced-order observer by default) and
+``lqr+kalman`` (:class:`LQRKalmanController`, the extended Kalman filter).
 """
 from __future__ import annotations
 
@@ -50,7 +49,7 @@ from .estimators import (augment_with_loads, build_estimator, default_loads,
                          observation_timing, typical_scale)
 from .linearize import controllability, linearize, resolve_operating_point, sensor_outputs
 
-__all__ = ["LQRController", "LQRObserverController", "LQRKalmanController",
+__all__ = ["LQRController", "LQRKalmanController",
            "integral_augmentation", "bryson_weights", "steady_state_target"]
 
 
@@ -340,17 +339,6 @@ class LQRController(BaseController):
         self.log["load_hat"].append(ell)
         self.log["u_target"].append(self._u0 + du_s)
         return action
-
-
-class LQRObserverController(LQRController):
-    """:class:`LQRController` with the reduced-order observer (``estimator="observer"``)."""
-
-    name = "lqr+observer"
-    OPTIONS = {k: v for k, v in LQRController.OPTIONS.items() if k != "estimator"}
-
-    def __init__(self, **options):
-        super().__init__(**options)
-        self.estimator = "observer"
 
 
 class LQRKalmanController(LQRController):

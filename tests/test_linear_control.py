@@ -12,11 +12,10 @@ from controllers.estimators import (AugmentedKalmanFilter, ReducedOrderObserver,
                                     default_loads, make_estimator)
 from controllers.linearize import (continuous_jacobians, controllability, linearize,
                                    observability, sensor_outputs)
-from controllers.lqr import (LQRController, LQRKalmanController, LQRObserverController,
-                             steady_state_target)
+from controllers.lqr import LQRController, LQRKalmanController, steady_state_target
 from plants.spec import PlantModel, PlantSpec, Transition
 
-LQR_CLASSES = [LQRController, LQRObserverController, LQRKalmanController]
+LQR_CLASSES = [LQRController, LQRKalmanController]
 PLANTS = ["datacenter", "single-zone"]
 
 STEP_SCENARIO = toolkit.Scenario(days=2.5 / 24, plant_options={
@@ -169,7 +168,7 @@ def test_steady_state_target_meets_the_set_point():
     np.testing.assert_allclose(lin.C[[1, 2]] @ dx, [0.5, -0.5], atol=1e-9)
 
 
-@pytest.mark.parametrize("cls", [LQRObserverController, LQRKalmanController])
+@pytest.mark.parametrize("cls", [LQRController, LQRKalmanController])
 def test_lqr_rejects_the_single_zone_load_step_and_estimates_the_load(cls):
     ctrl = cls()
     result = toolkit.rollout("single-zone", ctrl, STEP_SCENARIO)
@@ -248,7 +247,7 @@ def test_lqr_options_are_checked():
     with pytest.raises(ValueError, match="4x4"):
         LQRController(Q=np.ones((2, 2))).reset(env.plant_spec, env.model(), 0)
     with pytest.raises(TypeError, match="unknown option"):
-        LQRObserverController(estimator="kalman")
+        LQRKalmanController(estimator="observer")
 
 
 def _toy(f_rows, measured):

@@ -20,8 +20,7 @@ import pandas as pd
 __all__ = ["main", "build_parser", "DEFAULT_CONTROLLERS"]
 
 #: Controllers of the default comparison (``toolkit compare`` with no ``--controllers``).
-DEFAULT_CONTROLLERS = ("rule-based", "pid", "lqr", "lqr+observer", "lqr+kalman", "linear-mpc",
-                       "nonlinear-mpc")
+DEFAULT_CONTROLLERS = ("rule-based", "pid", "lqr", "lqr+kalman", "linear-mpc", "nonlinear-mpc")
 
 
 def build_parser() -> argparse.ArgumentParser:

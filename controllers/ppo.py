@@ -1,13 +1,14 @@
 """PPO baseline of the paper (model-free RL with stable-baselines3) behind the controller protocol.
 
 The paper compares its model-based method with PPO trained on the same simulator and reward
-(FACTS.md §1). :class:`PPOController` trains a stable-baselines3 ``PPO`` agent on a gymnasium
-wrapper of a toolkit plant, :class:`DeltaActionEnv`, which exposes the paper's *safety-aware*
-action space ``a(t) = clip(a(t-1) + Δ·z, low, high)``, ``z ∈ [-1, 1]^n_act`` (Δ = the plant's
-rate limit) and a normalised observation joined with the normalised previous action (5 + 4 = 9
-values on the data center). At :meth:`PPOController.act` the same vector is built from the
-observation and ``info["previous_action"]``, the policy's deterministic ``z`` is mapped to an
-absolute action, so actions are always inside the bounds and the rate limit.
+(Zhang et al., BuildSys '19, §4.1 and §5.2.2). :class:`PPOController` trains a stable-baselines3
+``PPO`` agent on a gymnasium wrapper of a toolkit plant, :class:`DeltaActionEnv`, which exposes
+the paper's *safety-aware* action space ``a(t) = clip(a(t-1) + Δ·z, low, high)``,
+``z ∈ [-1, 1]^n_act`` (Δ = the plant's rate limit) and a normalised observation joined with the
+normalised previous action (5 + 4 = 9 values on the data center). At
+:meth:`PPOController.act` the same vector is built from the observation and
+``info["previous_action"]``, the policy's deterministic ``z`` is mapped to an absolute action,
+so actions are always inside the bounds and the rate limit.
 
 Training is expensive (the paper: 100 iterations of 7008 steps, ~20 simulated years), so:
 
@@ -44,7 +45,8 @@ from .base import BaseController
 
 __all__ = ["PPOController", "DeltaActionEnv", "ObsNormaliser", "PAPER_PPO"]
 
-#: The PPO settings of the paper's published code (FACTS.md §1).
+#: The PPO settings of the paper's published code (github.com/vermouth1992/mbrl-hvac, named
+#: in the paper's §5 footnote; the paper itself gives none).
 PAPER_PPO = dict(n_steps=7008, batch_size=128, n_epochs=4, learning_rate=5e-3, gamma=0.95,
                  gae_lambda=0.98, clip_range=0.2, ent_coef=0.01, vf_coef=1.0,
                  max_grad_norm=0.5)

@@ -5,8 +5,8 @@ the coil's inlet air is outdoor air, 75 % is return air from the zone. The contr
 flow ``f`` (cfm) and the chilled-water flow ``gpm``; the states are the supply-air temperature
 ``T2``, the zone temperature ``T3`` and the zone humidity ratio ``W3``. The model keeps the
 literature's US customary units and writes time in *hours* inside the ODE, so flows given per
-minute carry a factor 60. Three corrections to the printed equation, found by unit analysis and
-recorded in ``shared/FACTS.md`` §4, are applied: the zone load term is ``(Qo - hfg Mo)/(rho Cp
+minute carry a factor 60. Three corrections to the printed equation (the paper's eq. 1,
+§3.1), found by unit analysis, are applied: the zone load term is ``(Qo - hfg Mo)/(rho Cp
 Vs)``, the flow terms carry the factor 60, and ``hw`` is the enthalpy of *liquid* water.
 
 Equations (time in hours, ``a`` = outdoor-air fraction 0.25)::
@@ -19,8 +19,9 @@ Equations (time in hours, ``a`` = outdoor-air fraction 0.25)::
 The coil time constant ``Vhe/(60 f)`` is milliseconds while the zone's is minutes, so the ODE is
 stiff; it is integrated with CVODES (BDF, Newton, dense direct solver) built once per plant.
 
-Nominal parameters (``NOMINAL_PARAMS``; "literature" values are nominal, literature lineage,
-unverified, per FACTS.md)::
+Nominal parameters (``NOMINAL_PARAMS``; "literature" values are nominal values of the
+literature the paper's eq. 1 comes from, taken from secondary sources and not checked
+against the original)::
 
     name             value        unit              source / reasoning
     rho              0.074        lb/ft^3           air density; literature

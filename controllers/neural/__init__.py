@@ -1,4 +1,6 @@
-"""The paper's neural-dynamics control (FACTS.md §1): LSTM-attention model and shooting MPC.
+"""The paper's neural-dynamics control: LSTM-attention model and shooting MPC.
+
+The method is Zhang et al., BuildSys '19, §4.2 (Algorithms 1 and 2) and §5.2.
 
 Torch is used only inside this package; its public helpers take and return numpy arrays.
 

@@ -22,11 +22,11 @@ optimiser kept across retrains; inputs z-scored with statistics of the label set
 before every training). A policy training whose loss turns non-finite keeps the last good
 weights and counts ``policy_failures``.
 
-Actions live in the safety-aware delta space (FACTS.md §1): the policy outputs
-``z ∈ [-1, 1]^n_act`` and the applied action is ``clip(prev + Δ·z, low, high)`` with
-``Δ = min(max_change, high - low)``, so bounds and rate limits hold by construction. Labels
-are the MPC's *effective* ``z``: ``clip((a_mpc - prev) / Δ, -1, 1)`` (the same action, with no
-ambiguity where the clip to the bounds is active).
+Actions live in the safety-aware delta space (Zhang et al., BuildSys '19, §5.1.2): the policy
+outputs ``z ∈ [-1, 1]^n_act`` and the applied action is ``clip(prev + Δ·z, low, high)`` with
+``Δ = min(max_change, high - low)``, so bounds and rate limits hold by construction. Labels are the
+MPC's *effective* ``z``: ``clip((a_mpc - prev) / Δ, -1, 1)`` (the same action, with no ambiguity
+where the clip to the bounds is active).
 
 Latency: ``policy_ms`` (policy forward through :class:`PolicyInference`, a numpy snapshot
 of the network, input preparation included) and ``mpc_ms`` (one MPC
@@ -63,7 +63,8 @@ __all__ = ["ImitationPolicy", "PolicyInference", "DAggerController", "PolicyRepo
 
 
 class ImitationPolicy(nn.Module):
-    """The paper's imitation policy (FACTS.md §1).
+    """The paper's imitation policy (Zhang et al., BuildSys '19, §4.2.1 and Algorithm 2; the
+    layers are those of the authors' code, github.com/vermouth1992/mbrl-hvac).
 
     An LSTM (``n_state + n_act`` → ``hidden``) over the ``W - 1`` history steps, dropout on
     its last output, joined with the current state → ``hidden`` → ReLU6 → ``n_act`` → tanh.

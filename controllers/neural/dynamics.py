@@ -1,10 +1,12 @@
 """The paper's LSTM-attention dynamics model, its normalisation, training windows and training.
 
 The model maps a window of the last ``W`` inputs ``x_t = (s_t, a_t)`` (state and action, each
-z-scored) to the z-scored *change* of the state ``s_{t+1} - s_t`` (FACTS.md §1): one LSTM layer
-(hidden 32), attention weights ``softmax_t(tanh(h_t) · w)``, their weighted sum of the hidden
-states, ``tanh``, dropout 0.1 and a linear layer to the state size. On the data center the
-state is the observation followed by the previous absolute action (5 + 4 = 9 values).
+z-scored) to the z-scored *change* of the state ``s_{t+1} - s_t`` (Zhang et al., BuildSys '19,
+§4.2.1 and §5.2.3; hidden size and dropout from the authors' code,
+github.com/vermouth1992/mbrl-hvac): one LSTM layer (hidden 32), attention weights
+``softmax_t(tanh(h_t) · w)``, their weighted sum of the hidden states, ``tanh``, dropout 0.1 and
+a linear layer to the state size. On the data center the state is the observation followed by
+the previous absolute action (5 + 4 = 9 values).
 
 :meth:`DynamicsModel.rollout` predicts many action sequences from one shared history, either
 by recomputing every window (``method="full"``) or incrementally (``method="incremental"``):

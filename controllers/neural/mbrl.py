@@ -13,8 +13,9 @@ Everything happens online within one episode, through the controller protocol:
    FIFO of ``dataset_days`` days (whole oldest days dropped first), and the model is retrained
    every ``retrain_every_days`` days, keeping its weights and its Adam optimiser.
 
-The state is the observation followed by the previous applied action (FACTS.md §1), built
-with :func:`~controllers.neural.dynamics.make_states`.
+The state is the observation followed by the previous applied action (the observation is Zhang
+et al., BuildSys '19, §5.1.2; the previous action joins it in the authors' code,
+github.com/vermouth1992/mbrl-hvac), built with :func:`~controllers.neural.dynamics.make_states`.
 
 Bad input
 ---------

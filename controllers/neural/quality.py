@@ -1,6 +1,7 @@
 """Quality of a learned dynamics model: open-loop prediction and the H-step deviation.
 
-The paper (FACTS.md §1) scores its LSTM-attention model by the *H-step deviation percentage*
+The paper (Zhang et al., BuildSys '19, §5.3.1) scores its LSTM-attention model by the *H-step
+deviation percentage*
 
 .. math::
 

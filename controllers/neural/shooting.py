@@ -1,4 +1,7 @@
-"""Random-shooting MPC over a learned dynamics model (FACTS.md §1), all candidates in one batch.
+"""Random-shooting MPC over a learned dynamics model, all candidates in one batch.
+
+The method is the paper's (Zhang et al., BuildSys '19, §4.2.1, "Model Predictive Control";
+K = 8192 in its Table 1).
 
 Every decision samples ``K`` sequences ``z ∈ [-1, 1]^{H×n_act}`` i.i.d. uniform in the
 safety-aware delta space; the absolute actions ``a_i = clip(a_{i-1} + Δ·z_i, low, high)`` are

@@ -54,8 +54,8 @@ class DataCenterPlant(StatePlant):
     ``[T_out (°C), T_west (°C), T_east (°C), P_ite (W), P_hvac (W)]``.
     Action (absolute): ``[TS_west (°C), TS_east (°C), F_west (kg/s), F_east (kg/s)]`` with the
     paper's bounds 13.5–23.5 °C and 2.5–10 kg/s.
-    Reward (the paper's, FACTS.md §1): ``Σ_z exp(-0.5 (T_z - 23.5)²) - 0.1 Σ_z dist(T_z,
-    [22, 25]) - 1e-5 · (P_ite + P_hvac)``.
+    Reward (the paper's, Zhang et al., BuildSys '19, §5.1.2):
+    ``Σ_z exp(-0.5 (T_z - 23.5)²) - 0.1 Σ_z dist(T_z, [22, 25]) - 1e-5 · (P_ite + P_hvac)``.
 
     Parameters
     ----------

@@ -2,7 +2,8 @@
 nominal engineering choices, with the calibrated defaults (:meth:`DataCenterParams.calibrated`).
 
 Parameters marked "nominal" are engineering choices (documented with their reasoning); the
-others come from the EnergyPlus example (FACTS.md §2). The fitted values and their provenance
+others come from the EnergyPlus example file
+``ExampleFiles/2ZoneDataCenterHVAC_wEconomizer.idf``. The fitted values and their provenance
 are in ``plants/data/datacenter_calibration.json`` (``benchmarks/calibrate.py --write``).
 """
 from __future__ import annotations

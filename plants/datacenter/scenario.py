@@ -175,7 +175,11 @@ class DataCenterScenario:
         return np.column_stack([self.t_out, self.t_dew, loading, loading])
 
     def reward(self, temps, total_power: float) -> float:
-        """The paper's reward (FACTS.md §1) for the zone temperatures (°C) and total power (W)."""
+        """The paper's reward for the zone temperatures (°C) and total power (W).
+
+        Zhang et al., BuildSys '19, §5.1.2, with λ1 = 0.5, λ2 = 0.1, λP = 1e-5, in the signs
+        of the authors' code (github.com/vermouth1992/mbrl-hvac).
+        """
         lo, hi = self.spec.comfort_band["T_west"]
         target = self.spec.comfort_target["T_west"]
         r = 0.0

@@ -23,6 +23,11 @@ Usage::
     git worktree add /tmp/before ff40ac2
     PYTHONPATH=/tmp/before python benchmarks/fault_probe.py --label before
     python benchmarks/fault_probe.py --cases store_      # only the cases whose name matches
+    python benchmarks/fault_probe.py --label now --results   # and benchmarks/results/fault_probe.json
+
+``--results`` writes (or updates) the column named by ``--label`` in the results file that
+``benchmarks/render_readme.py`` renders, keeping the columns of other labels (an older
+checkout's), so the before/after table survives a rerun of either side.
 """
 from __future__ import annotations
 
@@ -595,6 +600,10 @@ def main() -> None:
     parser.add_argument("--cases", default="", help="run only cases whose name contains this")
     parser.add_argument("--label", default="this checkout", help="name of the column")
     parser.add_argument("--json", default=None, help="also write the verdicts to this file")
+    parser.add_argument("--results", nargs="?", default=None, metavar="PATH",
+                        const=str(Path(__file__).resolve().parent / "results" / "fault_probe.json"),
+                        help="write this label's column into the results file (default path: "
+                             "benchmarks/results/fault_probe.json)")
     parser.add_argument("--one", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--work", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -614,6 +623,44 @@ def main() -> None:
     if args.json:
         Path(args.json).write_text(json.dumps({"label": args.label, "verdicts": verdicts,
                                                "counts": counts}, indent=1))
+    if args.results:
+        _write_results(Path(args.results), args, counts)
+
+
+#: The rows of the results file: each outcome with what it covers.
+RESULT_ROWS = {"as intended": "as intended (named refusal, local fault, healed store)",
+               "unnamed error": "unnamed error",
+               "silent wrong": "silent wrong (wrong data, code run from a file, duplicate key, "
+                               "folder left)",
+               "crash": "crash (the process died)", "hang": "hang", "results lost": "results lost"}
+
+
+def _write_results(path: Path, args, counts: dict) -> None:
+    """This run's counts as the ``args.label`` column of the results file at ``path``."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from render_readme import write_results
+    columns, old, notes = ["outcome", args.label], {}, ""
+    if path.exists():                  # keep the other labels' columns (an older checkout's)
+        previous = json.loads(path.read_text(encoding="utf-8"))
+        table = previous["table"]
+        for j, label in enumerate(table["columns"][1:], start=1):
+            if label != args.label:
+                old[label] = {row[0]: row[j] for row in table["rows"]}
+        columns = ["outcome", *old, args.label]
+        if old:
+            kept = previous.get("kept_from") or previous["provenance"]["source"]
+            notes = (f"Column(s) {', '.join(old)} kept from the previous results file, whose "
+                     f"source was: {kept}.")
+    rows = [[text, *(old[label].get(text, "–") for label in old), counts[outcome]]
+            for outcome, text in RESULT_ROWS.items()]
+    command = "python benchmarks/fault_probe.py" + (f" --cases {args.cases}" if args.cases
+                                                    else "")
+    write_results("fault_probe", order=60, section="Sweeps and faults", title="The fault probe",
+                  command=command, columns=columns, rows=rows, path=path,
+                  description=f"{sum(counts.values())} cases, each in its own process under a "
+                  "time limit; a column per checkout probed (`--label`; an older checkout "
+                  "runs with its tree first on `PYTHONPATH`, as the script's docstring shows):",
+                  notes=notes)
 
 
 if __name__ == "__main__":

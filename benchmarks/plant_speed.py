@@ -16,20 +16,27 @@ Usage::
 
     python benchmarks/plant_speed.py                  # a year of data center, 2 days of single zone
     python benchmarks/plant_speed.py --days 30 --repeats 3
+    python benchmarks/plant_speed.py --repeats 3 --results   # and benchmarks/results/plant_speed.json
 """
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import gc
 import os
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 import controllers
 import plants
 import toolkit
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from render_readme import RESULTS_DIR, write_results  # noqa: E402
 
 DC_YEAR_STEPS = 35_040          # 365 days x 96 steps of 15 min
 TARGET_S = 2.0                  # data-center year through env.step, 2-core machine
@@ -96,7 +103,12 @@ def main(argv=None) -> int:
                         help="simulated days of the single zone, whose 60 s stiff steps are "
                              "much slower (default 2)")
     parser.add_argument("--repeats", type=int, default=5, help="timed runs per row (default 5)")
+    parser.add_argument("--results", nargs="?", const=str(RESULTS_DIR / "plant_speed.json"),
+                        default=None, metavar="PATH",
+                        help="write the results file (default path: "
+                             "benchmarks/results/plant_speed.json)")
     args = parser.parse_args(argv)
+    started = dt.datetime.now(dt.timezone.utc)
     if args.repeats < 1 or args.days <= 0 or args.single_zone_days <= 0:
         parser.error("--repeats, --days and --single-zone-days must be positive")
 
@@ -134,6 +146,23 @@ def main(argv=None) -> int:
     verdict = "PASS" if year_s <= TARGET_S else "FAIL"
     print(f"target: a data-center year through env.step in <= {TARGET_S:g} s on a 2-core "
           f"machine: {year_s:.2f} s -> {verdict}")
+    if args.results:
+        command = ("python benchmarks/plant_speed.py" + f" --days {args.days:g}"
+                   f" --single-zone-days {args.single_zone_days:g} --repeats {args.repeats}")
+        table = [[label, steps, seconds, steps / seconds, seconds / steps * DC_YEAR_STEPS,
+                  seconds / steps / floor_per_step] for label, steps, seconds in rows]
+        write_results(
+            "plant_speed", order=70, section="Speed", title="Plants", command=command,
+            columns=("run", "steps", "median s", "steps/s", "s/DC year", "x floor"),
+            rows=table, formats={"median s": ".3f", "steps/s": ".0f", "s/DC year": ".3f",
+                                 "x floor": ".1f"},
+            description=f"Medians of {args.repeats} runs; numpy {np.__version__}. "
+            f"'s/DC year': seconds per {DC_YEAR_STEPS} steps, one data-center year of "
+            "15-minute steps; 'x floor': time per step over the floor's (a plain loop of "
+            "`np.clip` and an observation array):",
+            notes=f"Target: a data-center year through `env.step` in at most {TARGET_S:g} s "
+            f"on a 2-core machine: {year_s:.2f} s, {'met' if year_s <= TARGET_S else 'not met'}.",
+            path=args.results, started=started)
     return 0
 
 

@@ -16,10 +16,12 @@ number of cores), the ceiling for the sweep's speed-up.
 
     python benchmarks/sweep_scale.py                       # 12 rollouts of 30 days, 3 repeats
     python benchmarks/sweep_scale.py --rollouts 8 --days 1 --repeats 2     # a quick look
+    python benchmarks/sweep_scale.py --repeats 3 --results   # and benchmarks/results/sweep_scale.json
 """
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import os
 import resource
 import statistics
@@ -27,10 +29,14 @@ import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import toolkit  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from render_readme import RESULTS_DIR, write_results  # noqa: E402
 
 
 def peak_rss_mb() -> float:
@@ -95,7 +101,12 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=3, help="timed sweeps per configuration")
     parser.add_argument("--workers", default="1,2",
                         help="comma-separated worker counts (default 1,2)")
+    parser.add_argument("--results", nargs="?", const=str(RESULTS_DIR / "sweep_scale.json"),
+                        default=None, metavar="PATH",
+                        help="write the results file (default path: "
+                             "benchmarks/results/sweep_scale.json)")
     args = parser.parse_args(argv)
+    started = dt.datetime.now(dt.timezone.utc)
     counts = [int(w) for w in args.workers.split(",") if w.strip()]
     if not counts or min(counts) < 1:
         raise SystemExit("--workers must list positive worker counts")
@@ -123,6 +134,7 @@ def main(argv=None) -> int:
     base = statistics.median(times[f"{counts[0]} worker(s)"])
     print(f"{'configuration':<14} {'median s':>9} {'rollouts/min':>13} "
           f"{'speed-up vs ' + str(counts[0]):>15}  peak RSS per worker, MB")
+    table = []
     for name, values in times.items():
         median = statistics.median(values)
         n = None if name == "in-process" else int(name.split()[0])
@@ -130,9 +142,28 @@ def main(argv=None) -> int:
                   ", ".join(f"{rss:.0f}" for rss in sorted(peaks[n].values())))
         print(f"{name:<14} {median:9.2f} {args.rollouts / median * 60:13.0f} "
               f"{base / median:15.2f}  {memory}")
+        table.append([name, median, args.rollouts / median * 60, base / median, memory])
+    control = statistics.median(ceilings)
     print(f"control: {widest} CPU-bound busy loops at once ran "
-          f"{statistics.median(ceilings):.2f}x as fast as one alone (median; the parallelism "
+          f"{control:.2f}x as fast as one alone (median; the parallelism "
           "this machine gave the run)")
+    if args.results:
+        command = (f"python benchmarks/sweep_scale.py --rollouts {args.rollouts} "
+                   f"--days {args.days:g} --repeats {args.repeats} --workers {args.workers}")
+        write_results(
+            "sweep_scale", order=61, section="Sweeps and faults", title="Sweep scale",
+            command=command,
+            columns=("configuration", "median s", "rollouts/min",
+                     f"speed-up vs {counts[0]} worker(s)", "peak RSS per worker, MB"),
+            rows=table, formats={"median s": ".2f", "rollouts/min": ".0f",
+                                 f"speed-up vs {counts[0]} worker(s)": ".2f"},
+            description=f"{args.rollouts} rollouts of {args.days:g} days, `rule-based` and "
+            "`pid`, end to end with the store (grid checks, rollouts, store writes, reading "
+            f"the results back); medians of {args.repeats} repeats:",
+            notes=f"The script's control, {widest} CPU-bound busy loops at once against one, "
+            f"ran {control:.2f}× as fast: the parallelism the machine gave the run, the "
+            "ceiling for the sweep's speed-up. Forked workers share the parent's pages, "
+            "which `ru_maxrss` counts in full.", path=args.results, started=started)
     return 0
 
 

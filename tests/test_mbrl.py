@@ -240,6 +240,9 @@ def test_reward_options_reach_the_planner():
     assert reward.comfort_bonus == 0.0
     assert reward.low == (22.5, 22.5) and reward.high == (24.5, 24.5)
     with pytest.raises(ValueError, match="band_margin"):
-        MBRLController(band_margin=1.5)
+        MBRLController(band_margin=-0.5)         # wrong on any plant: at construction
     with pytest.raises(ValueError, match="comfort_bonus"):
         MBRLController(comfort_bonus=-1.0)
+    # half the data center's 3 K band: known to be wrong once the plant is
+    with pytest.raises(ValueError, match="band_margin"):
+        MBRLController(band_margin=1.5).reset(SPEC)

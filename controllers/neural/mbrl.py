@@ -272,9 +272,8 @@ class MBRLController(BaseController):
             self._obs_high = np.where(np.isnan(high), np.inf, high)
         self.ensemble = _positive_int(self.ensemble, "ensemble", owner)
         self.cem_iterations = _positive_int(self.cem_iterations, "cem_iterations", owner)
-        # ShootingMPC checks the planner options; build one now so a bad value fails here,
-        # not after 65 days of data collection.
-        self._planner_options()
+        # a bad planner option fails here, not after 65 days of data collection
+        self._check_planner_options()
         self.checkpoint_every_days = _positive_int(self.checkpoint_every_days,
                                                    "checkpoint_every_days", owner)
         _check_checkpoint_path(self.checkpoint, owner)
@@ -687,21 +686,19 @@ class MBRLController(BaseController):
             raise ValueError(f"controller {self.name!r}: {exc}") from None
 
     def _planner_options(self) -> dict:
-        """ShootingMPC options of this controller (validated by building a throw-away
-        planner on a tiny model the first time)."""
-        options = dict(horizon=self.horizon, candidates=self.candidates, gamma=self.gamma,
-                       method=self.method, sampler=self.sampler,
-                       cem_iterations=self.cem_iterations, elite_fraction=self.elite_fraction,
-                       pessimism=self.pessimism, kappa=self.kappa,
-                       warm_start=self._warm_start)
-        if not getattr(self, "_planner_checked", False):
-            from plants.datacenter import DataCenterPlant
-            spec = DataCenterPlant.plant_spec
-            probe = DynamicsModel(spec.n_obs + spec.n_act, spec.n_act, hidden=1, device="cpu")
-            try:
-                ShootingMPC(probe, spec, seed=0, threads=None, reward=self._reward(spec),
-                            **options)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f"controller {self.name!r}: {exc}") from None
-            self._planner_checked = True
-        return options
+        """ShootingMPC options of this controller."""
+        return dict(horizon=self.horizon, candidates=self.candidates, gamma=self.gamma,
+                    method=self.method, sampler=self.sampler,
+                    cem_iterations=self.cem_iterations, elite_fraction=self.elite_fraction,
+                    pessimism=self.pessimism, kappa=self.kappa, warm_start=self._warm_start)
+
+    def _check_planner_options(self) -> None:
+        """Refuse planner and reward options that no plant makes valid, before any plant is
+        known (whether ``band_margin`` fits the comfort band is checked at ``reset``)."""
+        options = {k: v for k, v in self._planner_options().items()
+                   if k not in ("method", "warm_start")}
+        try:
+            ShootingMPC.check_options(**options)
+            RewardTerms.check_options(float(self.comfort_bonus), float(self.band_margin))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"controller {self.name!r}: {exc}") from None

@@ -71,6 +71,18 @@ class RewardTerms:
     lambda_power: float = 1e-5
     comfort_bonus: float = 1.0
 
+    @staticmethod
+    def check_options(comfort_bonus: float = 1.0, band_margin: float = 0.0) -> None:
+        """Refuse a ``comfort_bonus`` or ``band_margin`` that no plant accepts (``ValueError``).
+
+        Whether the margin fits a plant's comfort band is checked by :meth:`from_spec`.
+        """
+        if not (np.isfinite(comfort_bonus) and comfort_bonus >= 0):
+            raise ValueError(f"comfort_bonus must be a finite number >= 0, "
+                             f"got {comfort_bonus!r}")
+        if not (np.isfinite(band_margin) and band_margin >= 0):
+            raise ValueError(f"band_margin must be a finite number >= 0, got {band_margin!r}")
+
     @classmethod
     def from_spec(cls, spec: PlantSpec, comfort_bonus: float = 1.0,
                   band_margin: float = 0.0) -> "RewardTerms":
@@ -85,9 +97,7 @@ class RewardTerms:
             Margin m ≥ 0 (temperature unit) the planning band is tightened by on each side;
             less than half the band's width.
         """
-        if not (np.isfinite(comfort_bonus) and comfort_bonus >= 0):
-            raise ValueError(f"comfort_bonus must be a finite number >= 0, "
-                             f"got {comfort_bonus!r}")
+        cls.check_options(comfort_bonus, band_margin)
         names = tuple(spec.comfort_band)
         widths = [hi - lo for lo, hi in spec.comfort_band.values()]
         if not (np.isfinite(band_margin) and 0 <= band_margin
@@ -237,12 +247,10 @@ class ShootingMPC:
                  cem_init_std: float = 1.0, cem_min_std: float = 0.05, warm_start: bool = True,
                  pessimism: str = "worst", kappa: float = 1.0, reward: RewardTerms | None = None,
                  flow_demand=None):
-        if int(horizon) != horizon or horizon < 1:
-            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
-        if int(candidates) != candidates or candidates < 1:
-            raise ValueError(f"candidates must be a positive integer, got {candidates!r}")
-        if not 0.0 < gamma <= 1.0:
-            raise ValueError(f"gamma must be in (0, 1], got {gamma!r}")
+        self.check_options(horizon=horizon, candidates=candidates, gamma=gamma,
+                           sampler=sampler, cem_iterations=cem_iterations,
+                           elite_fraction=elite_fraction, cem_init_std=cem_init_std,
+                           cem_min_std=cem_min_std, pessimism=pessimism, kappa=kappa)
         self.model, self.spec = model, spec
         self.horizon, self.candidates, self.gamma = int(horizon), int(candidates), float(gamma)
         self.method = method
@@ -282,9 +290,29 @@ class ShootingMPC:
                 [spec.action_index(n) for n in flow_demand.flows],
                 [spec.action_index(n) for n in flow_demand.setpoints])
 
-    def _init_options(self, sampler, cem_iterations, elite_fraction, cem_init_std,
-                      cem_min_std, warm_start, pessimism, kappa):
-        """Check and store the sampler and ensemble options (see the class docstring)."""
+    @staticmethod
+    def check_options(horizon: int = 5, candidates: int = 8192, gamma: float = 0.95,
+                      sampler: str = "uniform", cem_iterations: int = 3,
+                      elite_fraction: float = 0.1, cem_init_std: float = 1.0,
+                      cem_min_std: float = 0.05, pessimism: str = "worst",
+                      kappa: float = 1.0) -> None:
+        """Refuse planner options that are wrong whatever the model and the plant.
+
+        The checks :class:`ShootingMPC` makes before it looks at its model and spec, so a
+        controller can check its planner's options before it has either (see the class
+        docstring for their meaning).
+
+        Raises
+        ------
+        ValueError
+            Naming the first bad option and its value.
+        """
+        if int(horizon) != horizon or horizon < 1:
+            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+        if int(candidates) != candidates or candidates < 1:
+            raise ValueError(f"candidates must be a positive integer, got {candidates!r}")
+        if not 0.0 < gamma <= 1.0:
+            raise ValueError(f"gamma must be in (0, 1], got {gamma!r}")
         if sampler not in SAMPLERS:
             raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
         if pessimism not in PESSIMISM:
@@ -301,15 +329,20 @@ class ShootingMPC:
             raise ValueError(f"cem_min_std must be non-negative, got {cem_min_std!r}")
         if not (np.isfinite(kappa) and kappa >= 0.0):
             raise ValueError(f"kappa must be a non-negative number, got {kappa!r}")
+        per_round = int(candidates) // int(cem_iterations)
+        if sampler == "cem" and per_round < 2:
+            raise ValueError(f"sampler 'cem' needs at least 2 candidates per round: "
+                             f"candidates={int(candidates)} over cem_iterations="
+                             f"{int(cem_iterations)} gives {per_round}")
+
+    def _init_options(self, sampler, cem_iterations, elite_fraction, cem_init_std,
+                      cem_min_std, warm_start, pessimism, kappa):
+        """Store the sampler and ensemble options (checked by :meth:`check_options`)."""
         self.sampler, self.pessimism, self.kappa = sampler, pessimism, float(kappa)
         self.cem_iterations, self.elite_fraction = int(cem_iterations), float(elite_fraction)
         self.cem_init_std, self.cem_min_std = float(cem_init_std), float(cem_min_std)
         self.warm_start = bool(warm_start)
         per_round = self.candidates // self.cem_iterations
-        if sampler == "cem" and per_round < 2:
-            raise ValueError(f"sampler 'cem' needs at least 2 candidates per round: "
-                             f"candidates={self.candidates} over cem_iterations="
-                             f"{self.cem_iterations} gives {per_round}")
         # K split over the rounds, the remainder to the first: exactly K evaluations in all
         sizes = [per_round] * self.cem_iterations
         sizes[0] += self.candidates - per_round * self.cem_iterations

@@ -115,7 +115,7 @@ class MBRLController(BaseController):
         The dynamics model's readout (:class:`~controllers.neural.dynamics.DynamicsModel`):
         the attention sum joined with the last hidden state (default), or the paper's
         attention sum alone, which does not learn from exploratory data at the paper's
-        training budget (see the README's measurements).
+        training budget (see ``benchmarks/README.md``).
     gamma : float
         Discount of the planned return, in (0, 1] (0.95).
     default : str
@@ -127,7 +127,7 @@ class MBRLController(BaseController):
         paper's random walk in the safety-aware action space, which covers the whole action
         range but drives the data center's zones above 35 °C in about half the steps. The
         building's own controller (``"pid"``) gives data in which the flows never move, and
-        the planner then exploits what the model never saw (README, *Measured*).
+        the planner then exploits what the model never saw (``benchmarks/README.md``).
     fallback : str
         Registered controller that acts while the planner has no clean history after a sensor
         fault (``"pid"``); it sees every clean step, so it is warm when needed. When it equals

@@ -13,7 +13,38 @@ import numpy as np
 
 from plants.spec import PlantModel, PlantSpec, Transition
 
-__all__ = ["Controller", "BaseController", "weight_matrix"]
+__all__ = ["Controller", "BaseController", "weight_matrix", "set_plant_maker", "make_plant"]
+
+# How a controller that trains on a simulator of its own (``ppo``) turns a plant registry name
+# into a plant. Controllers do not import plants (the layers, tests/test_layers.py): the
+# toolkit, which sits on both, installs plants.make here when it is imported.
+_plant_maker = None
+
+
+def set_plant_maker(maker) -> None:
+    """Install ``maker(name, **options) -> plant`` for :func:`make_plant`.
+
+    ``import toolkit`` installs :func:`plants.make`; a program that drives controllers
+    without the toolkit may install its own.
+    """
+    global _plant_maker
+    if not callable(maker):
+        raise TypeError(f"a plant maker must be callable, got {maker!r}")
+    _plant_maker = maker
+
+
+def make_plant(name: str, **options):
+    """Plant ``name`` built with ``options`` by the installed plant maker.
+
+    Raises
+    ------
+    RuntimeError
+        If none is installed: ``import toolkit``, or pass a plant factory instead of a name.
+    """
+    if _plant_maker is None:
+        raise RuntimeError(f"no plant maker to build plant {name!r}: import toolkit (it "
+                           "installs plants.make), or pass a plant factory instead of a name")
+    return _plant_maker(name, **options)
 
 
 def weight_matrix(value, n: int, what: str, owner: str):

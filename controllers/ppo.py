@@ -38,10 +38,9 @@ from typing import Any, Mapping
 import gymnasium as gym
 import numpy as np
 
-import plants
 from plants.spec import PlantSpec
 
-from .base import BaseController
+from .base import BaseController, make_plant
 
 __all__ = ["PPOController", "DeltaActionEnv", "ObsNormaliser", "PAPER_PPO"]
 
@@ -182,13 +181,14 @@ class DeltaActionEnv(gym.Env):
 
 
 def _build_plant(plant, city, days, start_day):
-    """A plant from a registry name or a factory (called with ``city``/``days`` if it takes
-    keyword arguments)."""
+    """A plant from a factory (called with ``city``/``days``/``start_day`` if it takes keyword
+    arguments) or a registry name (built by :func:`controllers.base.make_plant`: the toolkit
+    provides the plants)."""
     kwargs = dict(days=days, start_day=start_day)
     if city is not None:
         kwargs["city"] = city
     if isinstance(plant, str):
-        return plants.make(plant, **kwargs)
+        return make_plant(plant, **kwargs)
     if callable(plant):
         try:
             takes_args = bool(inspect.signature(plant).parameters)
@@ -321,15 +321,18 @@ class PPOController(BaseController):
             probe = np.asarray(rows)
         return DeltaActionEnv(env, ObsNormaliser(spec, self.obs_offset, self.obs_scale, probe))
 
-    def train(self, plant="datacenter", city: str | None = None, days: float | None = None,
+    def train(self, plant, city: str | None = None, days: float | None = None,
               total_timesteps: int | None = None, start_day: int | None = None,
               seed: int | None = None, callback=None) -> "PPOController":
         """Train a fresh PPO policy on ``plant`` (a registry name or a factory).
 
         Parameters
         ----------
-        plant : str or callable
-            The plant to train on; default ``"datacenter"``.
+        plant : callable or str
+            The plant to train on: a factory, called with ``city``, ``days`` and
+            ``start_day`` when it takes keyword arguments, or a registry name
+            (:func:`plants.names`), which the toolkit builds (``import toolkit`` provides
+            the plants: :func:`controllers.base.make_plant`).
         city, days, start_day :
             Training weather and episode length; default the options ``train_city``,
             ``train_days``, ``train_start_day``.

@@ -231,3 +231,17 @@ def test_train_plant_option_and_mismatched_plant():
     spec = plants.make("single-zone", days=1).plant_spec
     with pytest.raises(ValueError, match="does not fit"):
         c.reset(spec, None, 0)      # trained on the data center: 9 inputs, 4 outputs
+
+
+def test_a_plant_name_is_built_by_the_toolkit_a_factory_needs_nothing(monkeypatch):
+    """Controllers do not import plants: ``train("datacenter")`` builds the plant through the
+    plant maker the toolkit installs (``import toolkit``); a factory works without one."""
+    import controllers.base
+    monkeypatch.setattr(controllers.base, "_plant_maker", None)
+    with pytest.raises(RuntimeError, match="import toolkit"):
+        PPOController(**TINY).train("datacenter")
+
+    def factory(**kw):
+        return plants.make("datacenter", **kw)
+
+    assert PPOController(**TINY).train(factory, total_timesteps=256).train_env_steps == 256

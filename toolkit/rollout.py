@@ -28,6 +28,7 @@ import pandas as pd
 
 import controllers as controller_registry
 import plants
+from controllers.base import set_plant_maker
 from plants.spec import PlantSpec
 
 from .loop import RolloutError, steps
@@ -41,6 +42,11 @@ logger = logging.getLogger(__name__)
 
 #: Wall time between two progress lines of one rollout in the log, s.
 PROGRESS_LOG_S = 30.0
+
+# A controller that trains on a plant of its own (ppo) and is given a registry name gets the
+# plant through the toolkit, which sits on both layers: controllers do not import plants
+# (tests/test_layers.py).
+set_plant_maker(plants.make)
 
 
 @dataclass

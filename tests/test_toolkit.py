@@ -257,7 +257,7 @@ def test_cli_reports_bad_input_without_a_traceback():
 
 
 def test_regret_columns_appear_with_an_oracle():
-    from toolkit.compare import add_regret
+    from toolkit.metrics import add_regret
     table = pd.DataFrame({
         "plant": ["p"] * 3 + ["p"], "scenario": ["a"] * 3 + ["b"],
         "controller": ["oracle", "x", "y", "x"], "is_oracle": [True, False, False, False],

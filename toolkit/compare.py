@@ -31,7 +31,7 @@ from .scenario import Scenario
 logger = logging.getLogger(__name__)
 
 __all__ = ["compare", "RolloutTask", "run_task", "run_task_in_worker", "CompareError",
-           "add_regret", "build_tasks", "execute", "assemble", "describe_error", "error_key",
+           "build_tasks", "execute", "assemble", "describe_error", "error_key",
            "TaskOutcome"]
 
 
@@ -169,33 +169,6 @@ def _controller_entries(ctrls) -> list[tuple[str, Any, dict]]:
     if not entries:
         raise ValueError("compare() needs at least one controller")
     return entries
-
-
-def add_regret(table: pd.DataFrame) -> pd.DataFrame:
-    """Add regret columns wherever an oracle controller ran on the same plant and scenario.
-
-    ``regret_vs_oracle``: extra energy over the oracle's, % of the oracle's energy;
-    ``comfort_regret_kh``: extra comfort violation over the oracle's, K·h. Rows without an
-    oracle in their (plant, scenario) get NaN; the oracle itself gets 0. With a
-    ``code_version`` column (results read from a store), an oracle counts only for rows of
-    its own code version.
-    """
-    table = table.copy()
-    table["regret_vs_oracle"] = float("nan")
-    table["comfort_regret_kh"] = float("nan")
-    if "is_oracle" not in table or not table["is_oracle"].any():
-        return table
-    by = ["plant", "scenario"] + (["code_version"] if "code_version" in table else [])
-    for _, group in table.groupby(by):
-        oracle = group[group["is_oracle"]]
-        if oracle.empty:
-            continue
-        energy = float(oracle["energy_kwh"].iloc[0])
-        comfort = float(oracle["comfort_violation_kh"].iloc[0])
-        idx = group.index
-        table.loc[idx, "regret_vs_oracle"] = 100.0 * (group["energy_kwh"] - energy) / energy
-        table.loc[idx, "comfort_regret_kh"] = group["comfort_violation_kh"] - comfort
-    return table
 
 
 def _plant_name(plant) -> str:
@@ -337,7 +310,7 @@ def assemble(tasks: list[RolloutTask], outcomes: Mapping[int, TaskOutcome], erro
     rows = [outcomes[i].row for i in done]
     table = pd.DataFrame(rows, columns=None if rows else ID_COLUMNS)
     if rows:
-        table = add_regret(table)
+        table = metrics.add_regret(table)
     trajs = [outcomes[i].trajectory for i in done]
     trajectories = pd.concat(trajs, ignore_index=True) if trajs else pd.DataFrame()
     specs = {outcomes[i].spec.name: outcomes[i].spec for i in done}

@@ -29,6 +29,9 @@ as BOPTEST's KPIs):
 - ``learn_envelope_violation``, ``learn_peak_temp`` (:func:`learning_kpis`): what the
   learning period cost — share of its steps with any comfort temperature outside the plant's
   ``allowable_band`` (15–32 °C on the data center), and its highest comfort temperature.
+- ``regret_vs_oracle``, ``comfort_regret_kh`` (:func:`add_regret`): a row's extra energy
+  (%) and comfort violation over an oracle's on the same plant and scenario; a function of
+  a results table, not of one trajectory.
 """
 from __future__ import annotations
 
@@ -41,7 +44,7 @@ __all__ = ["total_power_w", "daily_avg_power_kw", "tvr", "energy_kwh", "hvac_ene
            "comfort_violation_kh", "pue", "ite_air_deficit", "ite_air_deficit_kgs",
            "flow_deficit_share", "clipped_steps", "decision_ms_mean",
            "decision_ms_p95", "envelope_violation", "peak_temp", "learning_kpis",
-           "mean_reward", "kpis", "kpi_units", "KPI_FUNCTIONS"]
+           "mean_reward", "kpis", "kpi_units", "add_regret", "KPI_FUNCTIONS"]
 
 
 def _day_index(traj: pd.DataFrame, spec: PlantSpec) -> np.ndarray:
@@ -264,3 +267,30 @@ def kpi_units(spec: PlantSpec, columns) -> dict:
              "learn_envelope_violation": "-", "learn_peak_temp": temperature,
              "regret_vs_oracle": "%", "comfort_regret_kh": f"{degree}·h"}
     return {c: fixed.get(c, "-" if c.endswith("_deficit") else "") for c in columns}
+
+
+def add_regret(table: pd.DataFrame) -> pd.DataFrame:
+    """Add regret columns wherever an oracle controller ran on the same plant and scenario.
+
+    ``regret_vs_oracle``: extra energy over the oracle's, % of the oracle's energy;
+    ``comfort_regret_kh``: extra comfort violation over the oracle's, K·h. Rows without an
+    oracle in their (plant, scenario) get NaN; the oracle itself gets 0. With a
+    ``code_version`` column (results read from a store), an oracle counts only for rows of
+    its own code version.
+    """
+    table = table.copy()
+    table["regret_vs_oracle"] = float("nan")
+    table["comfort_regret_kh"] = float("nan")
+    if "is_oracle" not in table or not table["is_oracle"].any():
+        return table
+    by = ["plant", "scenario"] + (["code_version"] if "code_version" in table else [])
+    for _, group in table.groupby(by):
+        oracle = group[group["is_oracle"]]
+        if oracle.empty:
+            continue
+        energy = float(oracle["energy_kwh"].iloc[0])
+        comfort = float(oracle["comfort_violation_kh"].iloc[0])
+        idx = group.index
+        table.loc[idx, "regret_vs_oracle"] = 100.0 * (group["energy_kwh"] - energy) / energy
+        table.loc[idx, "comfort_regret_kh"] = group["comfort_violation_kh"] - comfort
+    return table

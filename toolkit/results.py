@@ -248,7 +248,7 @@ class Results:
             columns (an oracle counts for rows of its own code version); no errors (failed
             rollouts are not stored).
         """
-        from .compare import add_regret
+        from .metrics import add_regret
         from .store import ResultStore, StoreDamaged
 
         if damaged not in ("raise", "skip"):

@@ -5,8 +5,8 @@
 (``plant.has_building_control``: both data-center simulators) the rollout lets the building
 run itself — on EnergyPlus nothing the example controls is actuated, and the embedded plant
 applies the same law (its single-zone cooling set-point manager and VAV boxes; see
-:class:`plants.datacenter.DataCenterPlant`). On other plants it holds a fixed action
-(:data:`RULE_BASED_DEFAULTS`). The fixed 16 °C / 7 kg/s rule of earlier versions is
+:class:`plants.datacenter.DataCenterPlant`). On other plants it holds a fixed action,
+the plant's ``spec.baseline_action`` (data center: 16 °C and 7 kg/s per zone). The fixed 16 °C / 7 kg/s rule of earlier versions is
 ``controllers.make("constant", action=(16, 16, 7, 7))``.
 """
 from __future__ import annotations
@@ -16,16 +16,7 @@ import numpy as np
 
 from .base import BaseController
 
-__all__ = ["ConstantController", "RuleBasedController", "RandomController",
-           "RULE_BASED_DEFAULTS"]
-
-#: Fixed actions of the rule-based controller on plants without a built-in control (or when
-#: the building's control is declined with ``building=False``), in the plant's action units.
-#: Data center: supply air at 16 °C and 7 kg/s per zone (the paper's fixed flow). Other
-#: plants: their nominal action.
-RULE_BASED_DEFAULTS = {
-    "datacenter": (16.0, 16.0, 7.0, 7.0),
-}
+__all__ = ["ConstantController", "RuleBasedController", "RandomController"]
 
 
 class ConstantController(BaseController):
@@ -57,7 +48,8 @@ class RuleBasedController(ConstantController):
     ----------
     action : array_like, optional
         A fixed action instead (this also declines the building's control); default the
-        plant's entry in :data:`RULE_BASED_DEFAULTS` where there is no built-in control.
+        plant's ``spec.baseline_action`` where there is no built-in control (or the
+        building's control is declined with ``building=False``).
     building : bool
         Let a plant with a built-in control run on it (default True); :func:`toolkit.rollout`
         reads :attr:`defers_to_building`.
@@ -73,8 +65,7 @@ class RuleBasedController(ConstantController):
 
     def reset(self, spec, model=None, seed=None):
         if self.action is None:
-            default = RULE_BASED_DEFAULTS.get(spec.family, spec.nominal_action)
-            self._action = self._vector_option(default, spec.n_act, "action")
+            self._action = self._vector_option(spec.baseline_action, spec.n_act, "action")
             super(ConstantController, self).reset(spec, model, seed)
         else:
             super().reset(spec, model, seed)

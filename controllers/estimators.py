@@ -16,9 +16,10 @@ the state (the flow multiplies the state: bilinear), so the step from the curren
 with the Jacobian *at that estimate* — one matrix exponential of ``[[A, I, 0], [0, 0, 0],
 [I, 0, 0]]`` — is exact for them (for a general model it is the exponential-Euler step). The
 same exponential gives the interval average, for sensors that report averages over the step
-(the data center: timing ``"average"``, :data:`OBSERVATION_TIMING`); then the observation of step ``k``, received
-at the next decision, corrects the estimate of ``x_k`` before it is propagated to ``x_{k+1}``.
-Instantaneous sensors (``"end"``, the single zone) correct after the prediction.
+(``spec.observation_timing == "average"``: the data center); then the observation of step
+``k``, received at the next decision, corrects the estimate of ``x_k`` before it is propagated
+to ``x_{k+1}``. Instantaneous sensors (``"end"``, the single zone) correct after the
+prediction.
 
 They differ in the correction gain:
 
@@ -58,20 +59,17 @@ from .linearize import (continuous_jacobians, jacobian_function, linearize, obse
                         sensor_outputs)
 
 __all__ = ["LoadModel", "default_loads", "augment_with_loads", "observation_timing",
-           "typical_scale", "OBSERVATION_TIMING", "UNIT_SCALE", "ReducedOrderObserver",
+           "typical_scale", "UNIT_SCALE", "ReducedOrderObserver",
            "AugmentedKalmanFilter", "ESTIMATORS", "make_estimator", "build_estimator"]
-
-#: How each plant's sensors report: ``"average"`` over the step (the data center's
-#: observations are interval averages) or ``"end"``, the value at the end of the step.
-OBSERVATION_TIMING = {"datacenter": "average", "datacenter-eplus": "average"}
 
 #: Typical magnitude of a deviation per unit (Bryson scales, noise levels, rank scaling).
 UNIT_SCALE = {"degC": 1.0, "degF": 1.0, "K": 1.0, "lb/lb": 1e-3, "kg/kg": 1e-3}
 
 
 def observation_timing(spec) -> str:
-    """``"average"`` or ``"end"`` for a plant spec (see :data:`OBSERVATION_TIMING`)."""
-    return OBSERVATION_TIMING.get(spec.family, "end")
+    """``"average"`` or ``"end"``: how the plant's sensors report
+    (:attr:`~plants.spec.PlantSpec.observation_timing`)."""
+    return spec.observation_timing
 
 
 def typical_scale(units) -> np.ndarray:
@@ -115,41 +113,50 @@ class LoadModel:
 
 
 def default_loads(spec, model: PlantModel) -> LoadModel:
-    """The unmeasured loads of a plant model (see the module docstring).
+    """The unmeasured loads of a plant model, as the plant's spec declares them.
 
-    Single zone: ``Qo`` and ``Mo`` (scale 10 % of nominal). Data center: an additive heat gain
-    per zone, W, entering the zone air balance as ``1/C_air`` (scale 1 kW, about 2 % of a
-    zone's design IT power). Any other plant: an additive rate on each measured state (scale
-    one typical deviation per hour).
+    - ``spec.unmeasured_disturbances`` (single zone: ``Qo`` and ``Mo``) become load states
+      in place of those disturbances, starting from their nominal values (scale 10 % of
+      nominal);
+    - ``spec.additive_loads`` (data center: a heat gain per zone, W, entering the zone air
+      as IT heat does) are added as states at 0, with the scale each declares;
+    - a plant that declares neither gets an additive rate on each measured state (scale
+      one typical deviation per hour).
 
     Parameters
     ----------
     spec : PlantSpec
-        The plant's spec (unused by the built-in load models; kept for plant-specific ones).
+        The plant's spec.
     model : PlantModel
-        The plant model.
+        The plant model (it must have every disturbance and output the spec names).
     """
     nx = model.nx
-    # Chosen by the model's structure, so that a plant using one of these models as its
-    # belief (EnergyPlus with the embedded data-center model) gets the same loads.
-    dist, outs = set(model.disturbance_names), set(model.output_names)
-    if {"Qo", "Mo"} <= dist:
-        idx = tuple(model.disturbance_names.index(n) for n in ("Qo", "Mo"))
-        nominal = np.asarray(model.d0, float)[list(idx)]
-        return LoadModel(names=("Qo", "Mo"), units=tuple(model.disturbance_units[i] for i in idx),
-                         disturbance_index=idx, additive=np.zeros((nx, 0)), nominal=nominal,
-                         scale=0.1 * np.abs(nominal))
-    if {"L_west", "L_east"} <= dist and "P_ite" in outs:
-        # 1 W of extra heat moves the state as 1 W more IT heat does: the CPU-loading
-        # column of ∂f/∂d divided by the IT power's ∂P_ite/∂L (all IT power heats the air).
-        jac = continuous_jacobians(model, model.x0, model.u0, model.d0)
-        p_ite = list(model.output_names).index("P_ite")
-        G = np.zeros((nx, 2))
-        for j, zone in enumerate(("west", "east")):
-            col = list(model.disturbance_names).index(f"L_{zone}")
-            G[:, j] = jac.E[:, col] / jac.F[p_ite, col]                 # K/s per W
-        return LoadModel(names=("Q_west", "Q_east"), units=("W", "W"), disturbance_index=(),
-                         additive=G, nominal=np.zeros(2), scale=np.full(2, 1000.0))
+    unmeasured, additive = spec.unmeasured_disturbances, spec.additive_loads
+    if unmeasured or additive:
+        dist, outs = list(model.disturbance_names), list(model.output_names)
+        missing = ([n for n in unmeasured if n not in dist]
+                   + [a.disturbance for a in additive if a.disturbance not in dist]
+                   + [a.output for a in additive if a.output not in outs])
+        if missing:
+            raise ValueError(f"plant {spec.name!r}: its model has no disturbance or output "
+                             f"{missing} that the spec's unmeasured loads name")
+        idx = tuple(dist.index(n) for n in unmeasured)
+        replaced = np.asarray(model.d0, float)[list(idx)]
+        G = np.zeros((nx, len(additive)))
+        if additive:
+            jac = continuous_jacobians(model, model.x0, model.u0, model.d0)
+            for j, load in enumerate(additive):
+                # one unit of load moves the state as one unit more of the output caused by
+                # the disturbance does: that disturbance's column of ∂f/∂d over ∂y/∂d
+                col, row = dist.index(load.disturbance), outs.index(load.output)
+                G[:, j] = jac.E[:, col] / jac.F[row, col]
+        return LoadModel(names=tuple(unmeasured) + tuple(a.name for a in additive),
+                         units=tuple(model.disturbance_units[i] for i in idx)
+                         + tuple(a.unit for a in additive),
+                         disturbance_index=idx, additive=G,
+                         nominal=np.concatenate([replaced, np.zeros(len(additive))]),
+                         scale=np.concatenate([0.1 * np.abs(replaced),
+                                               [a.scale for a in additive]]))
     measured = list(model.measured_states)
     G = np.zeros((nx, len(measured)))
     G[measured, range(len(measured))] = 1.0

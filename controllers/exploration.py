@@ -25,10 +25,11 @@ class A1 allowable 15–32 °C inlet range on the data center):
   wave that PID cannot hold either thus ends in plain PID control; the controller never
   raises mid-run. A non-finite observation holds the previous action (a fallback step too).
 
-Which inputs act on which zone, and in which direction, comes from :data:`ZONE_INPUTS` for
-the plant's family (data center: each zone's supply set point warms it, its supply flow cools
-it). On other plants a zone's control-loop input has the loop's sign and every other input
-an unknown one, pulled back near either edge.
+Which inputs act on which zone, and in which direction, comes from the plant's
+``spec.input_effects`` (data center: each zone's supply set point warms it, its supply flow
+cools it, the other zone's inputs do not act on it). On a plant that declares none, a zone's
+control-loop input has the loop's sign and every other input an unknown one, pulled back
+near either edge.
 
 Units follow the plant: the default envelope is ``spec.allowable_band`` where the plant has
 one, else the A1 range in the comfort temperatures' unit (``degC``, ``degF`` or ``K``); the
@@ -55,7 +56,7 @@ import numpy as np
 
 from .base import BaseController
 
-__all__ = ["SafeExplorationController", "ZONE_INPUTS", "PHYSICAL_RANGE_C", "A1_ALLOWABLE_C"]
+__all__ = ["SafeExplorationController", "PHYSICAL_RANGE_C", "A1_ALLOWABLE_C"]
 
 #: ASHRAE class A1 allowable inlet air range, °C (the default envelope where a plant has no
 #: ``allowable_band``).
@@ -66,14 +67,6 @@ PHYSICAL_RANGE_C = (5.0, 45.0)
 
 #: Default guard margin, K.
 MARGIN_K = 2.0
-
-#: Per plant family, zone -> {input: sign of its steady-state effect on the zone}; inputs not
-#: listed do not act on that zone. Families not listed: see :meth:`SafeExplorationController.
-#: reset` (loop sign for the loop input, unknown (0) for the others).
-ZONE_INPUTS = {
-    "datacenter": {"T_west": {"TS_west": 1, "F_west": -1},
-                   "T_east": {"TS_east": 1, "F_east": -1}},
-}
 
 # unit -> (scale, offset) from °C: value = scale * degC + offset; differences scale only
 _UNITS = {"degC": (1.0, 0.0), "degF": (1.8, 32.0), "K": (1.0, 273.15)}
@@ -181,10 +174,11 @@ class SafeExplorationController(BaseController):
         self._env_low, self._env_high = np.array(low), np.array(high)
         self._margin = np.array(margins)
         # effect of each input on each zone: +1 warms, -1 cools, 0 unknown, NaN none
-        effects = ZONE_INPUTS.get(spec.family)
+        # the plant's declared effects; actions it does not list for a zone do not act on it
+        effects = spec.input_effects
         self._sign = np.zeros((len(self._zones), spec.n_act))
         for z, zone in enumerate(self._zones):
-            if effects is not None:
+            if effects:
                 self._sign[z] = [effects.get(zone, {}).get(a, np.nan) for a in spec.action_names]
             for obs_name, act_name, sign in spec.control_loops:
                 if obs_name == zone:

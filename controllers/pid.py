@@ -19,18 +19,7 @@ import numpy as np
 
 from .base import BaseController
 
-__all__ = ["PIDController", "PID_DEFAULTS"]
-
-#: Default gains per plant: ``kp`` (action unit per observation unit), ``ki`` (per step),
-#: ``kd`` (per observation unit change per step) and the fixed value of actions in no loop.
-#: Data center: the supply-to-zone steady-state gain is ~1.6 K/K (IT power rises with the inlet
-#: temperature) and the zone air settles within one 15-min step, so a moderate PI (Kp 0.6, Ki 0.3 per step) tracks without ringing against the 1 K rate
-#: limit. Single zone: the zone gain is ~-1.3 degF/gpm with a 14-min time constant and 1-min
-#: steps, so Kp 1.5 gpm/degF and Ki 0.05 gpm/(degF·step) (integral time 30 min).
-PID_DEFAULTS = {
-    "datacenter": {"kp": 0.6, "ki": 0.3, "kd": 0.0, "fixed": (None, None, 7.0, 7.0)},
-    "single-zone": {"kp": 1.5, "ki": 0.05, "kd": 0.0, "fixed": (None, None)},
-}
+__all__ = ["PIDController"]
 
 
 class PIDController(BaseController):
@@ -40,12 +29,12 @@ class PIDController(BaseController):
     ----------
     kp, ki, kd : float or array_like, optional
         Proportional, integral (per step) and derivative (per step) gains, one per loop or one
-        for all; defaults from :data:`PID_DEFAULTS` for the plant.
+        for all; default the plant's ``spec.pid_gains`` (:class:`~plants.spec.PIDGains`).
     target : float or array_like, optional
         Set point of each controlled observation; default the spec's comfort target.
     fixed_action : array_like, optional
         Full action vector whose entries outside the loops are applied as they are; default
-        from :data:`PID_DEFAULTS`, else the plant's nominal action.
+        ``spec.pid_gains.fixed`` (the plant's nominal action where that is None).
     """
 
     name = "pid"
@@ -55,15 +44,14 @@ class PIDController(BaseController):
         super().reset(spec, model, seed)
         if not spec.control_loops:
             raise ValueError(f"plant {spec.name!r} declares no control loops for PID")
-        defaults = PID_DEFAULTS.get(spec.family, {"kp": 1.0, "ki": 0.1, "kd": 0.0,
-                                                "fixed": (None,) * spec.n_act})
+        gains = spec.pid_gains
         n = len(spec.control_loops)
         self._y = np.array([spec.obs_index(o) for o, _, _ in spec.control_loops])
         self._u = np.array([spec.action_index(a) for _, a, _ in spec.control_loops])
         self._sign = np.array([s for _, _, s in spec.control_loops], dtype=float)
-        self._kp = self._vector_option(defaults["kp"] if self.kp is None else self.kp, n, "kp")
-        self._ki = self._vector_option(defaults["ki"] if self.ki is None else self.ki, n, "ki")
-        self._kd = self._vector_option(defaults["kd"] if self.kd is None else self.kd, n, "kd")
+        self._kp = self._vector_option(gains.kp if self.kp is None else self.kp, n, "kp")
+        self._ki = self._vector_option(gains.ki if self.ki is None else self.ki, n, "ki")
+        self._kd = self._vector_option(gains.kd if self.kd is None else self.kd, n, "kd")
         targets = [spec.comfort_target.get(o) for o, _, _ in spec.control_loops]
         if self.target is None and None in targets:
             raise ValueError(f"plant {spec.name!r} has no comfort target for every loop; "
@@ -72,7 +60,7 @@ class PIDController(BaseController):
                                            n, "target")
         if self.fixed_action is None:
             fixed = [spec.nominal_action[i] if v is None else v
-                     for i, v in enumerate(defaults["fixed"])]
+                     for i, v in enumerate(gains.fixed)]
         else:
             fixed = self.fixed_action
         self._base = self._vector_option(fixed, spec.n_act, "fixed_action")

@@ -83,22 +83,22 @@ def delta_to_action(z, previous, spec: PlantSpec) -> np.ndarray:
 class ObsNormaliser:
     """``[(obs - offset) / scale, (a_prev - mid) / half_range]``: the policy's input.
 
-    ``offset``/``scale`` default to the paper's values on the data-center family
-    (``(x - [tc, tc, tc, 1e5, 5e3]) / [30, 30, 30, 1e5, 1e4]``, tc = comfort target). For other
-    plants: temperatures (by unit) are centred on the mean comfort target and scaled by a 30 K
-    span; every other observation uses the mean and spread seen in ``probe`` (observations of
-    a short run at the nominal action), or 0 / 1 without one. The previous action is mapped
-    from its bounds to [-1, 1].
+    ``offset``/``scale`` default to the plant's ``spec.observation_offset`` and
+    ``spec.observation_scale`` where it declares them (the data center: the paper's
+    ``(x - [tc, tc, tc, 1e5, 5e3]) / [30, 30, 30, 1e5, 1e4]``, tc = 23.5 °C, the comfort
+    target). For other plants: temperatures (by unit) are centred on the mean comfort target
+    and scaled by a 30 K span; every other observation uses the mean and spread seen in
+    ``probe`` (observations of a short run at the nominal action), or 0 / 1 without one. The
+    previous action is mapped from its bounds to [-1, 1].
     """
 
     def __init__(self, spec: PlantSpec, offset=None, scale=None, probe: np.ndarray | None = None):
         n = spec.n_obs
         targets = list(spec.comfort_target.values())
         tc = float(np.mean(targets)) if targets else 0.0
-        if spec.family == "datacenter" and spec.observation_names == (
-                "T_out", "T_west", "T_east", "P_ite", "P_hvac"):
-            off = np.array([tc, tc, tc, 1e5, 5e3])
-            sc = np.array([30.0, 30.0, 30.0, 1e5, 1e4])
+        if spec.observation_scale:          # the plant declares its normalisation
+            off = np.array(spec.observation_offset, dtype=float)
+            sc = np.array(spec.observation_scale, dtype=float)
         else:
             off, sc = np.zeros(n), np.ones(n)
             for i, unit in enumerate(spec.observation_units):
@@ -312,7 +312,8 @@ class PPOController(BaseController):
                            self.train_start_day if start_day is None else start_day)
         spec = env.plant_spec
         probe = None
-        if spec.family != "datacenter" and (self.obs_offset is None or self.obs_scale is None):
+        # a plant without a declared normalisation: measure one on a short nominal run
+        if not spec.observation_scale and (self.obs_offset is None or self.obs_scale is None):
             obs, _ = env.reset(seed=self.seed)
             rows = [obs]
             for _ in range(min(env.n_steps, env.steps_per_day) - 1):

@@ -62,7 +62,7 @@ import casadi as ca
 import numpy as np
 
 from .base import StatePlant, reject_unknown_options
-from .spec import PlantModel, PlantSpec
+from .spec import PIDGains, PlantModel, PlantSpec
 
 __all__ = ["SingleZonePlant", "NOMINAL_PARAMS", "UNCERTAIN_PARAMS", "NOMINAL_DISTURBANCE", "equilibrium"]
 
@@ -422,6 +422,13 @@ class SingleZonePlant(StatePlant):
         control_loops=(("T3", "gpm", -1),),
         description="Single-zone VAV air handler with chilled-water coil (literature ODE, "
                     "degF / Btu/h / cfm / gpm)",
+        observation_timing="end",       # instantaneous sensors
+        # The zone gain is ~-1.3 degF/gpm with a 14-min time constant and 1-min steps, so
+        # Kp 1.5 gpm/degF and Ki 0.05 gpm/(degF·step) (integral time 30 min).
+        pid_gains=PIDGains(kp=1.5, ki=0.05, kd=0.0),
+        # The zone's sensible and moisture loads: no sensor reads them (To, Wo are weather).
+        unmeasured_disturbances=("Qo", "Mo"),
+        planning_horizon_steps=30,      # 30 min of 1-min steps: twice the zone time constant
     )
 
     disturbance_names = _DIST_NAMES

@@ -8,12 +8,17 @@ receives after each step.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ["PlantSpec", "PlantModel", "Transition", "FlowDemand"]
+__all__ = ["PlantSpec", "PlantModel", "Transition", "FlowDemand", "PIDGains", "AdditiveLoad",
+           "OBSERVATION_TIMINGS"]
+
+#: ``PlantSpec.observation_timing``: sensors that report the value at the end of the step, or
+#: the average over the step.
+OBSERVATION_TIMINGS = ("end", "average")
 
 
 def _as_tuple(values, name: str, length: int | None = None) -> tuple:
@@ -89,6 +94,74 @@ class FlowDemand:
 
 
 @dataclass(frozen=True)
+class PIDGains:
+    """The PID tuning a plant recommends for its :attr:`PlantSpec.control_loops`.
+
+    The law is :class:`controllers.pid.PIDController`'s; a controller option given by the
+    user replaces the plant's value. The defaults are a generic moderate PI for a plant that
+    declares nothing.
+
+    Parameters
+    ----------
+    kp : float or tuple of float
+        Proportional gain, action unit per observation unit: one for every loop or one per
+        loop (1.0).
+    ki : float or tuple of float
+        Integral gain, action unit per (observation unit · step) (0.1).
+    kd : float or tuple of float
+        Derivative gain, action unit per (observation unit change per step) (0.0).
+    fixed : tuple of (float or None)
+        One entry per action: the value (action unit) an action in no loop is held at, or
+        ``None`` for the plant's nominal action; entries of loop actions are not used.
+        Empty (default): every action's nominal value.
+    """
+
+    kp: Any = 1.0
+    ki: Any = 0.1
+    kd: Any = 0.0
+    fixed: tuple = ()
+
+
+@dataclass(frozen=True)
+class AdditiveLoad:
+    """An unmeasured load that acts on the plant as a measured disturbance's effect does.
+
+    State estimators add it as a constant (random-walk) state. One unit of the load moves
+    the state as one unit more of ``output`` caused by ``disturbance`` would: its column of
+    the dynamics' Jacobian is ``(∂f/∂d) / (∂y/∂d)`` for that disturbance and output, at the
+    model's nominal point. On the data center: each zone's unknown extra heat gain (W)
+    enters the zone air as 1 W more of IT power (``P_ite``) from that zone's CPU loading
+    does, since all IT power heats the air.
+
+    Parameters
+    ----------
+    name : str
+        Name of the load state, e.g. ``"Q_west"``.
+    unit : str
+        Unit of the load, the unit of ``output``, e.g. ``"W"``.
+    disturbance : str
+        The disturbance (a ``PlantModel.disturbance_names`` entry) whose effect it copies.
+    output : str
+        The model output that converts the disturbance to the load's unit.
+    scale : float
+        Typical magnitude of a change of the load, in ``unit`` (the estimators' noise and
+        scaling).
+    """
+
+    name: str
+    unit: str
+    disturbance: str
+    output: str
+    scale: float = 1.0
+
+    def __post_init__(self):
+        if not (np.isfinite(self.scale) and self.scale > 0):
+            raise ValueError(f"additive load {self.name!r}: scale must be positive, "
+                             f"got {self.scale!r}")
+        object.__setattr__(self, "scale", float(self.scale))
+
+
+@dataclass(frozen=True)
 class PlantSpec:
     """Static description of a plant's interface.
 
@@ -129,14 +202,52 @@ class PlantSpec:
     description : str
         One line for tables and plots.
     family : str
-        Plants of one family are the same building on different simulators and share
-        controller defaults (tuning, rule values); default: the name.
+        Plants of one family are the same building on different simulators (they share one
+        spec but its name); default: the name. Controllers do not branch on it: what they
+        need to know of a plant is in the fields below.
     allowable_band : Mapping[str, tuple[float, float]]
         For each comfort temperature, the wider ``(low, high)`` envelope the equipment or the
         occupants tolerate (observation unit), e.g. ASHRAE class A1's 15–32 °C allowable inlet
         range for the data center. Exploration keeps inside it and the learning-period KPIs
         count steps outside it. Empty: the plant declares none. Each entry must contain its
         comfort band.
+    signal_names, signal_units : tuple of str
+        Further values the plant reports in ``info`` (not observations), and their units.
+    flow_demand : tuple of (str, str)
+        Pairs ``(signal, action)``: a signal that is the demand the supply flow ``action``
+        must cover.
+    flow_demand_model : FlowDemand or None
+        That demand as a controller can constrain it (see :class:`FlowDemand`).
+    observation_timing : {"end", "average"}
+        What the sensors report: the value at the end of the step (``"end"``, default) or
+        the average over the step (``"average"``: the data center's observations are
+        interval averages). Observers, LQR and MPC place their correction accordingly.
+    baseline_action : tuple of float
+        The action, in action units, a rule-based controller holds on a plant without a
+        built-in control; default the nominal action.
+    pid_gains : PIDGains
+        The PID tuning the plant recommends for its control loops; default
+        :class:`PIDGains` ``()`` (a generic moderate PI, other actions nominal).
+    unmeasured_disturbances : tuple of str
+        Disturbances (``PlantModel.disturbance_names`` entries) that a real building does
+        not measure: estimators and identification treat them as unknown loads, not as
+        inputs read from ``info["disturbance"]``. Default: none (every disturbance is
+        measured or forecast).
+    additive_loads : tuple of AdditiveLoad
+        Further unmeasured loads that estimators add as states (see
+        :class:`AdditiveLoad`). Default: none. A plant that declares neither these nor
+        ``unmeasured_disturbances`` gets an additive rate on each measured state.
+    planning_horizon_steps : int
+        Steps a model predictive controller looks ahead by default (24).
+    observation_offset, observation_scale : tuple of float
+        The normalisation a learning controller applies to the observations,
+        ``(obs - offset) / scale``, in observation units (scales positive); both empty
+        (default): the plant declares none and the controller estimates one.
+    input_effects : Mapping[str, Mapping[str, int]]
+        For each controlled temperature (an observation name), the actions that act on it
+        and the sign of their steady-state effect (+1: raising the action raises the
+        observation, -1: lowers it); actions not listed do not act on it. Empty (default):
+        unknown, except for the control loops' own pairings.
     """
 
     name: str
@@ -162,6 +273,15 @@ class PlantSpec:
     signal_units: tuple = ()
     flow_demand: tuple = ()
     flow_demand_model: FlowDemand | None = None
+    observation_timing: str = "end"
+    baseline_action: tuple = ()
+    pid_gains: PIDGains = PIDGains()
+    unmeasured_disturbances: tuple = ()
+    additive_loads: tuple = ()
+    planning_horizon_steps: int = 24
+    observation_offset: tuple = ()
+    observation_scale: tuple = ()
+    input_effects: Mapping[str, Mapping[str, int]] = field(default_factory=dict)
 
     def __post_init__(self):
         n_obs, n_act = len(self.observation_names), len(self.action_names)
@@ -221,6 +341,61 @@ class PlantSpec:
                 self.action_index(name)
         object.__setattr__(self, "kpi_columns", tuple(self.kpi_columns))
         object.__setattr__(self, "power_observations", tuple(self.power_observations))
+        self._check_controller_facts()
+
+    def _check_controller_facts(self):
+        """Check and freeze the fields that tell controllers what the plant is like."""
+        if self.observation_timing not in OBSERVATION_TIMINGS:
+            raise ValueError(f"observation_timing must be one of {OBSERVATION_TIMINGS}, "
+                             f"got {self.observation_timing!r}")
+        n_act = len(self.action_names)
+        baseline = _as_tuple(self.baseline_action or self.nominal_action, "baseline_action",
+                             n_act)
+        if any(not lo <= float(v) <= hi
+               for v, lo, hi in zip(baseline, self.action_low, self.action_high)):
+            raise ValueError(f"baseline_action {baseline} must lie within the action bounds")
+        object.__setattr__(self, "baseline_action", tuple(float(v) for v in baseline))
+        gains = self.pid_gains
+        if not isinstance(gains, PIDGains):
+            raise TypeError(f"pid_gains must be a PIDGains, got {type(gains).__name__}")
+        fixed = _as_tuple(gains.fixed or (None,) * n_act, "pid_gains.fixed", n_act)
+        object.__setattr__(self, "pid_gains", replace(gains, fixed=fixed))
+        object.__setattr__(self, "unmeasured_disturbances",
+                           tuple(str(n) for n in self.unmeasured_disturbances))
+        loads = tuple(self.additive_loads)
+        for load in loads:
+            if not isinstance(load, AdditiveLoad):
+                raise TypeError(f"additive_loads must hold AdditiveLoad entries, got {load!r}")
+        object.__setattr__(self, "additive_loads", loads)
+        horizon = self.planning_horizon_steps
+        if isinstance(horizon, bool) or int(horizon) != horizon or horizon < 1:
+            raise ValueError(f"planning_horizon_steps must be an integer >= 1, got {horizon!r}")
+        object.__setattr__(self, "planning_horizon_steps", int(horizon))
+        if bool(self.observation_offset) != bool(self.observation_scale):
+            raise ValueError("observation_offset and observation_scale go together: give "
+                             "both or neither")
+        n_obs = len(self.observation_names)
+        if self.observation_offset:
+            offset = tuple(float(v) for v in _as_tuple(self.observation_offset,
+                                                       "observation_offset", n_obs))
+            scale = tuple(float(v) for v in _as_tuple(self.observation_scale,
+                                                      "observation_scale", n_obs))
+            if not (np.all(np.isfinite(offset)) and np.all(np.isfinite(scale))
+                    and min(scale) > 0):
+                raise ValueError("observation_offset must be finite and observation_scale "
+                                 "finite and positive")
+            object.__setattr__(self, "observation_offset", offset)
+            object.__setattr__(self, "observation_scale", scale)
+        effects = {}
+        for obs, acts in self.input_effects.items():
+            self.obs_index(obs)
+            for act, sign in acts.items():
+                self.action_index(act)
+                if sign not in (-1, 1):
+                    raise ValueError(f"input_effects[{obs!r}][{act!r}] must be +1 or -1, "
+                                     f"got {sign!r}")
+            effects[obs] = {act: int(sign) for act, sign in acts.items()}
+        object.__setattr__(self, "input_effects", effects)
 
     # Convenience views as arrays (new arrays every call, so callers cannot mutate the spec).
     @property
@@ -240,6 +415,11 @@ class PlantSpec:
     def high(self) -> np.ndarray:
         """Absolute action upper bounds as an array (action units)."""
         return np.asarray(self.action_high, dtype=float)
+
+    @property
+    def steps_per_day(self) -> float:
+        """Control steps in a day, ``86400 / control_interval`` (may be fractional)."""
+        return 86400.0 / float(self.control_interval)
 
     @property
     def max_change(self) -> np.ndarray:

@@ -52,6 +52,8 @@ MANIFEST, ARRAYS = "checkpoint.json", "arrays.npz"
 DATA_CLASSES = {
     "plants.spec.PlantSpec": "plants.spec",
     "plants.spec.FlowDemand": "plants.spec",
+    "plants.spec.PIDGains": "plants.spec",
+    "plants.spec.AdditiveLoad": "plants.spec",
     "controllers.neural.dynamics.Normalizer": "controllers.neural.dynamics",
     "controllers.neural.dynamics.TrainReport": "controllers.neural.dynamics",
     "controllers.neural.dagger.PolicyReport": "controllers.neural.dagger",

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import weather as weather_data
-from ..spec import PlantSpec
+from ..spec import AdditiveLoad, PIDGains, PlantSpec
 from .physics import cpu_loading_schedule
 
 __all__ = ["DATACENTER_SPEC", "ZONE_NAMES", "DISTURBANCE_NAMES", "DISTURBANCE_UNITS", "DataCenterScenario",
@@ -47,6 +47,30 @@ DATACENTER_SPEC = PlantSpec(
     signal_names=("T_inlet_west", "T_inlet_east", "ITE_air_west", "ITE_air_east"),
     signal_units=("degC", "degC", "kg/s", "kg/s"),
     flow_demand=(("ITE_air_west", "F_west"), ("ITE_air_east", "F_east")),
+    # Both simulators report interval averages over the 15-min step.
+    observation_timing="average",
+    # Supply air at 16 °C and the paper's fixed 7 kg/s per zone (rule-based, building=False).
+    baseline_action=(16.0, 16.0, 7.0, 7.0),
+    # The supply-to-zone steady-state gain is ~1.6 K/K (IT power rises with the inlet
+    # temperature) and the zone air settles within one 15-min step, so a moderate PI
+    # (Kp 0.6, Ki 0.3 per step) tracks without ringing against the 1 K rate limit; the
+    # flows stay at the paper's 7 kg/s.
+    pid_gains=PIDGains(kp=0.6, ki=0.3, kd=0.0, fixed=(None, None, 7.0, 7.0)),
+    # Weather and CPU loading are known (weather file, IT schedule); what no sensor reads is
+    # an extra heat gain per zone, entering the air as IT heat does (scale 1 kW, about 2 %
+    # of a zone's design IT power).
+    additive_loads=(AdditiveLoad("Q_west", "W", "L_west", "P_ite", 1000.0),
+                    AdditiveLoad("Q_east", "W", "L_east", "P_ite", 1000.0)),
+    planning_horizon_steps=24,      # 6 h of 15-min steps
+    # The paper's normalisation (the authors' code): temperatures about the comfort target
+    # (23.5 °C) over 30 K, IT power about 100 kW over 100 kW, HVAC power about 5 kW over
+    # 10 kW.
+    observation_offset=(23.5, 23.5, 23.5, 1e5, 5e3),
+    observation_scale=(30.0, 30.0, 30.0, 1e5, 1e4),
+    # Each zone's supply set point warms it, its supply flow cools it; the other zone's
+    # inputs do not reach it.
+    input_effects={"T_west": {"TS_west": 1, "F_west": -1},
+                   "T_east": {"TS_east": 1, "F_east": -1}},
 )
 
 #: Zone names in the order of the spec's per-zone entries.

@@ -38,11 +38,20 @@ def test_options_are_validated():
                 dict(method="exact"), dict(dataset_days=-1)):
         with pytest.raises(ValueError):
             MBRLController(**bad)
+    for bad in (dict(init_days=0), dict(init_days=1.5), dict(init_steps=0)):
+        with pytest.raises(ValueError, match="init_"):
+            MBRLController(**bad)
     ctrl = MBRLController()
-    assert (ctrl.init_steps, ctrl.dataset_days, ctrl.retrain_every_days, ctrl.epochs,
-            ctrl.window, ctrl.horizon, ctrl.candidates, ctrl.hidden, ctrl.gamma,
-            ctrl.default) == (65 * 96, 120, 7, 30, 20, 5, 8192, 32, 0.95, "safe-exploration")
+    assert (ctrl.init_days, ctrl.init_steps, ctrl.dataset_days, ctrl.retrain_every_days,
+            ctrl.epochs, ctrl.window, ctrl.horizon, ctrl.candidates, ctrl.hidden, ctrl.gamma,
+            ctrl.default) == (65, None, 120, 7, 30, 20, 5, 8192, 32, 0.95, "safe-exploration")
     assert ctrl.name == "mbrl" and ctrl.needs_model is False
+    # the paper's 65 days are 6240 steps of 15 min; init_steps, when given, replaces them
+    ctrl.reset(SPEC)
+    assert ctrl._next_train == 65 * 96
+    ctrl = MBRLController(init_steps=100, init_days=3)
+    ctrl.reset(SPEC)
+    assert ctrl._next_train == 100
 
 
 def test_protocol_on_the_plant():

@@ -3,8 +3,8 @@
 Everything happens online within one episode, through the controller protocol:
 
 1. **Initial phase.** The default controller (``default``, ``safe-exploration``) acts for
-   the first ``init_steps`` steps (paper: 65 days); every transition goes into the dataset.
-2. **First training.** After ``init_steps`` observed steps the LSTM-attention model
+   the first ``init_days`` days (paper: 65); every transition goes into the dataset.
+2. **First training.** After the initial phase the LSTM-attention model
    (:class:`~controllers.neural.dynamics.DynamicsModel`) is trained for ``epochs`` epochs on
    the dataset's windows (days never crossed, gaps never crossed).
 3. **MPC phase.** Every step :class:`~controllers.neural.shooting.ShootingMPC` plans from the
@@ -93,9 +93,12 @@ class MBRLController(BaseController):
 
     Parameters
     ----------
-    init_steps : int
-        Steps of the default controller's data before the first training (paper: 65 days =
-        6240 steps of 15 min).
+    init_days : int
+        Days of the default controller's data before the first training (paper: 65 days,
+        6240 steps of 15 min on the data center).
+    init_steps : int or None
+        The same in steps; when given it replaces ``init_days`` (None: ``init_days`` whole
+        days of the plant's steps).
     dataset_days : int
         FIFO capacity in days (paper: 120): when more than ``dataset_days`` days of steps are
         held, whole oldest days are dropped.
@@ -205,7 +208,8 @@ class MBRLController(BaseController):
     name = "mbrl"
     needs_model = False
     _warm_start = True           # CEM warm start from the last plan (DAgger labels: False)
-    OPTIONS = {"init_steps": 65 * 96, "dataset_days": 120, "retrain_every_days": 7,
+    OPTIONS = {"init_days": 65, "init_steps": None, "dataset_days": 120,
+               "retrain_every_days": 7,
                "epochs": 30, "window": 20, "horizon": 5, "candidates": 8192, "hidden": 32,
                "readout": "attention+last",
                "gamma": 0.95, "default": "safe-exploration", "fallback": "pid",
@@ -220,7 +224,9 @@ class MBRLController(BaseController):
     def __init__(self, **options):
         super().__init__(**options)
         owner = self.name
-        self.init_steps = _positive_int(self.init_steps, "init_steps", owner)
+        self.init_days = _positive_int(self.init_days, "init_days", owner)
+        if self.init_steps is not None:
+            self.init_steps = _positive_int(self.init_steps, "init_steps", owner)
         self.dataset_days = _positive_int(self.dataset_days, "dataset_days", owner)
         self.retrain_every_days = _positive_int(self.retrain_every_days, "retrain_every_days",
                                                 owner)
@@ -443,14 +449,14 @@ class MBRLController(BaseController):
     def reset(self, spec, model=None, seed=None):
         super().reset(spec, model, seed)
         import controllers
-        steps_per_day = 86400.0 / float(spec.control_interval)
+        steps_per_day = spec.steps_per_day
         if abs(steps_per_day - round(steps_per_day)) > 1e-9:
             raise ValueError(f"controller {self.name!r}: plant {spec.name!r} has a control "
                              f"interval of {spec.control_interval} s, not a divisor of a day")
         self.steps_per_day = int(round(steps_per_day))
         self._seed = int(self.rng.integers(2**31 - 1)) if seed is None else int(seed)
         # the band margin must fit this plant's band, and the demand exist: fail now, not
-        # after init_steps
+        # after the initial phase
         self._reward(spec)
         self._flow_demand(spec)
         self._default = controllers.make(self.default)
@@ -489,7 +495,8 @@ class MBRLController(BaseController):
         self._data: deque = deque()
         self._history: deque = deque(maxlen=self.window)   # (step, state, action), contiguous
         self._steps = 0                                       # observe() calls this episode
-        self._next_train = self.init_steps
+        self._next_train = (self.init_days * self.steps_per_day if self.init_steps is None
+                            else self.init_steps)
         self._retrain_steps = self.retrain_every_days * self.steps_per_day
         self._last_action = np.asarray(spec.nominal_action, dtype=float).copy()
         self._act_prev = None          # previous action seen by act() for the current step

@@ -21,8 +21,8 @@ MPC consumes from either model source.
 
 :func:`arx_from_trajectory` fits a model to a rollout trajectory DataFrame (observation
 columns, action columns, ``d_<disturbance>`` columns). By default it leaves out disturbances
-a real building does not measure (:data:`UNMEASURED_DISTURBANCES`: the single zone's sensible
-and moisture loads); the intercept ``c`` absorbs their mean.
+a real building does not measure (``spec.unmeasured_disturbances``: the single zone's
+sensible and moisture loads); the intercept ``c`` absorbs their mean.
 """
 from __future__ import annotations
 
@@ -33,11 +33,7 @@ import numpy as np
 from ..linearize import DiscreteLinearModel
 
 __all__ = ["ARXModel", "fit_arx", "arx_from_trajectory", "default_arx_outputs",
-           "check_orders", "UNMEASURED_DISTURBANCES"]
-
-#: Disturbances of each plant family that no sensor of a real installation reads; the ARX fit
-#: leaves them out by default (the linearisation route estimates them as loads instead).
-UNMEASURED_DISTURBANCES = {"single-zone": ("Qo", "Mo")}
+           "check_orders"]
 
 
 @dataclass(frozen=True)
@@ -421,7 +417,8 @@ def arx_from_trajectory(traj, spec, outputs=None, na: int = 2, nb: int = 2,
         Orders, see :func:`fit_arx`.
     disturbances : sequence of str, optional
         Disturbance names (without ``d_``) to use; default every ``d_`` column except the
-        plant family's :data:`UNMEASURED_DISTURBANCES`.
+        plant's ``spec.unmeasured_disturbances`` (no sensor of a real installation reads them;
+        the linearisation source estimates them as loads instead).
 
     Returns
     -------
@@ -435,8 +432,7 @@ def arx_from_trajectory(traj, spec, outputs=None, na: int = 2, nb: int = 2,
         raise ValueError(f"trajectory lacks columns {missing} for plant {spec.name!r}")
     all_d = [c[2:] for c in traj.columns if c.startswith("d_")]
     if disturbances is None:
-        skip = UNMEASURED_DISTURBANCES.get(spec.family, ())
-        disturbances = [n for n in all_d if n not in skip]
+        disturbances = [n for n in all_d if n not in spec.unmeasured_disturbances]
     unknown = [n for n in disturbances if n not in all_d]
     if unknown:
         raise ValueError(f"trajectory has no disturbance columns {['d_' + n for n in unknown]}; "

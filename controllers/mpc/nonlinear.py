@@ -120,12 +120,7 @@ from ..base import BaseController
 from ..estimators import make_estimator, observation_timing, typical_scale
 from ..linearize import continuous_jacobians, jacobian_function, sensor_outputs
 
-__all__ = ["NonlinearMPCController", "DEFAULT_HORIZON", "ACCEPTED_STATUSES",
-           "radau_coefficients"]
-
-#: Default horizon per plant, steps: 6 h of 15-min steps on the data center, 30 min of
-#: one-minute steps on the single zone (twice its zone time constant); 24 for any other.
-DEFAULT_HORIZON = {"datacenter": 24, "datacenter-eplus": 24, "single-zone": 30}
+__all__ = ["NonlinearMPCController", "ACCEPTED_STATUSES", "radau_coefficients"]
 
 #: ipopt return statuses whose solution is applied; anything else triggers the fallback.
 ACCEPTED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -201,8 +196,9 @@ class NonlinearMPCController(BaseController):
     Parameters
     ----------
     horizon : int, optional
-        Prediction horizon, steps; default :data:`DEFAULT_HORIZON` for the plant (24 on the
-        data center, 30 on the single zone). ``forecast_steps`` equals it.
+        Prediction horizon, steps; default the plant's ``spec.planning_horizon_steps`` (24 on
+        the data center: 6 h of 15-min steps; 30 on the single zone: 30 min of one-minute
+        steps, twice its zone time constant). ``forecast_steps`` equals it.
     scheme : {"auto", "rk4", "collocation"}, optional
         Discretisation of the model (module docstring); default ``"auto"``.
     substeps : int, optional
@@ -354,7 +350,7 @@ class NonlinearMPCController(BaseController):
             raise ValueError(f"controller {name!r}: the model of plant {spec.name!r} has no "
                              f"outputs {missing}")
         self.horizon_ = int(self.horizon if self.horizon is not None
-                            else DEFAULT_HORIZON.get(spec.family, 24))
+                            else spec.planning_horizon_steps)
         self.forecast_steps = self.horizon_
         self.timing = observation_timing(spec)
         self._power_out = [outputs.index(o) for o in spec.power_observations]

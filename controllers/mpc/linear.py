@@ -49,10 +49,10 @@ one kind of prediction model, :class:`~controllers.mpc.models.LinearizationSourc
 model linearised, relinearised every step at the estimate by default, state and loads from an
 estimator) or :class:`~controllers.mpc.models.ARXSource` (an ARX model of the observations,
 fitted on data or identified online over a warm-up, :mod:`controllers.mpc.identification`;
-``needs_model`` is False, so it runs on ``datacenter-eplus``), or the name ``"linearization"``
-or ``"arx"`` for one with its default options. The default ``"auto"`` linearises the plant's
-model where the plant has one and identifies an ARX model online where it has none. With
-online identification the QP is built, once, at the end of the warm-up. ::
+``needs_model`` is False, so it runs on EnergyPlus, which has no equations), or the name
+``"linearization"`` or ``"arx"`` for one with its default options. The default ``"auto"``
+linearises the plant's model where the plant has one and identifies an ARX model online where
+it has none. With online identification the QP is built, once, at the end of the warm-up. ::
 
     LinearMPCController(model_source=LinearizationSource(estimator="kalman"))
     LinearMPCController(model_source=ARXSource(data=trajectory))
@@ -157,7 +157,14 @@ class LinearMPCController(BaseController):
     Attributes
     ----------
     mpc : MPCProblem
-        The QP (:mod:`controllers.mpc.qp`) (after ``reset``); ``mpc.problem.is_dpp()`` is True.
+        The QP (:mod:`controllers.mpc.qp`), after ``reset`` (None during an online
+        identification's warm-up); ``mpc.problem.is_dpp()`` is True.
+    source_options : ModelSource
+        The source in use (``"auto"`` and names resolved), after ``reset``.
+    source_kind : str
+        Its kind: ``"linearization"`` or ``"arx"``.
+    source : PredictionModel
+        The prediction model it built (:mod:`controllers.mpc.models`).
     fallbacks : int
         Steps that did not play a comfort-feasible solved plan (see the module docstring).
     fallback_counts : dict
@@ -172,10 +179,10 @@ class LinearMPCController(BaseController):
         the estimates ``x_hat`` (state units) and ``load_hat`` (load units).
     plan : numpy.ndarray
         The last solved input plan (N, nu), action units.
-    controllability : RankReport
-        Linearisation source: the rank test run at reset.
-    arx : ARXModel
-        ARX source: the model in use (after identification).
+    controllability : RankReport or None
+        Linearisation source: the rank test run at reset (None for ARX).
+    arx : ARXModel or None
+        ARX source: the model in use (None until identified, and for the linearisation).
     """
 
     name = "linear-mpc"
@@ -202,9 +209,8 @@ class LinearMPCController(BaseController):
         self.forecast_steps = self.horizon
         # Only the linearisation needs the plant's equations (EnergyPlus has none); "auto"
         # takes them where the plant has them (uses_model) and identifies ARX elsewhere.
-        if source != "auto":
-            source = resolve_source(source, None)
-            self.needs_model = self.uses_model = bool(source.needs_model)
+        if not (isinstance(source, str) and source == "auto"):
+            self.needs_model = self.uses_model = bool(resolve_source(source, None).needs_model)
         self.fallbacks = 0
         self.last_status = None
         self.log = []

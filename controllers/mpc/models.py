@@ -8,9 +8,8 @@ sources implement :class:`ModelSource`, each with its own options:
 - :class:`LinearizationSource`: the plant's :class:`~plants.spec.PlantModel` with its
   unmeasured loads as constant states (:func:`~controllers.estimators.augment_with_loads`),
   linearised by :func:`~controllers.linearize.linearize` (exact zero-order hold; interval
-  averages where the sensors report them,
-  :func:`~controllers.estimators.observation_timing`); state and loads from an estimator
-  (:mod:`controllers.estimators`).
+  averages where the sensors report them, ``spec.observation_timing``); state and loads from
+  an estimator (:mod:`controllers.estimators`).
 - :class:`ARXSource`: a linear ARX model of the comfort and power observations
   (:mod:`controllers.mpc.arx`), needing no plant model; its state is the measured history. It
   is fitted on given data or identified online (:mod:`controllers.mpc.identification`).
@@ -26,8 +25,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from ..estimators import (augment_with_loads, build_estimator, default_loads,
-                          observation_timing, typical_scale)
+from ..estimators import augment_with_loads, build_estimator, default_loads, typical_scale
 from ..linearize import controllability, linearize, resolve_operating_point, sensor_outputs
 from .arx import ARXModel, arx_from_trajectory, check_orders
 
@@ -173,7 +171,7 @@ class LinearizedModel:
 
     def __init__(self, options: LinearizationSource, spec, model, owner: str):
         self.options, self.spec, self.model, self.owner = options, spec, model, owner
-        self.timing = observation_timing(spec)
+        self.timing = spec.observation_timing
         self.end_of_step = self.timing == "end"
         self.loads = default_loads(spec, model)
         self.aug = augment_with_loads(model, self.loads)
@@ -466,7 +464,7 @@ def resolve_source(value, model) -> ModelSource:
     """The source object a ``model_source`` option stands for on a plant with ``model``.
 
     ``"auto"``: the linearisation when the plant gives a model, else an ARX model identified
-    online (as on ``datacenter-eplus``); a name: that source with its default options.
+    online (as on EnergyPlus); a name: that source with its default options.
     """
     if isinstance(value, str):
         if value == "auto":

@@ -23,7 +23,7 @@ over ``k = 0 .. N-1`` with ``N = horizon``. ``P̄_k`` is the average over step `
 sum of the plant's power observations (``spec.power_observations``; on the data center IT plus
 HVAC power, because IT power depends on the inlet temperature); ``ȳ_kz`` is each comfort
 temperature as its sensor reports it: the interval average on the data center, the value at
-the end of the step on the single zone (:func:`~controllers.estimators.observation_timing`).
+the end of the step on the single zone (``spec.observation_timing``).
 ``P_ref`` is the total power at the model's nominal point, so the energy term is about 1 per
 step; ``w_c`` = 100 (an exact L1 penalty: a violation of 1 K costs 100 × the whole plant's
 power for one step, far more than any saving) with a small quadratic part ``w_q`` = 1, and
@@ -117,7 +117,7 @@ import casadi as ca
 import numpy as np
 
 from ..base import BaseController
-from ..estimators import make_estimator, observation_timing, typical_scale
+from ..estimators import make_estimator, typical_scale
 from ..linearize import continuous_jacobians, jacobian_function, sensor_outputs
 
 __all__ = ["NonlinearMPCController", "ACCEPTED_STATUSES", "radau_coefficients"]
@@ -352,7 +352,7 @@ class NonlinearMPCController(BaseController):
         self.horizon_ = int(self.horizon if self.horizon is not None
                             else spec.planning_horizon_steps)
         self.forecast_steps = self.horizon_
-        self.timing = observation_timing(spec)
+        self.timing = spec.observation_timing
         self._power_out = [outputs.index(o) for o in spec.power_observations]
         # Soft output constraints: the comfort band (with the margin), then output_limits.
         limits = self._output_limits(spec, outputs)

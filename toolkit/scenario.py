@@ -20,7 +20,8 @@ class Scenario:
     weather : str, optional
         Path to any EPW file, instead of ``city``.
     start_day : int
-        Day of the year the scored period starts (0 = 1 January).
+        Day of the year the plant starts (0 = 1 January): the learning period's first day,
+        and the scored period's when ``train_days`` is 0.
     days : float
         Length of the scored period, days.
     train_days : float

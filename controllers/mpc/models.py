@@ -452,8 +452,8 @@ SOURCES = {"linearization": LinearizationSource, "arx": ARXSource}
 def check_source(value, owner: str):
     """``value`` if it is a valid ``model_source``: ``"auto"``, a name of :data:`SOURCES` or
     a :class:`ModelSource`; ValueError naming ``owner`` otherwise."""
-    if (isinstance(value, str) and (value == "auto" or value in SOURCES)) or (
-            not isinstance(value, str) and isinstance(value, ModelSource)):
+    named = isinstance(value, str)
+    if (value == "auto" or value in SOURCES) if named else isinstance(value, ModelSource):
         return value
     raise ValueError(f"controller {owner!r}: model_source must be 'auto', "
                      f"{', '.join(repr(k) for k in SOURCES)} or a source object "

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from plants.actions import delta_scale, delta_to_action
+
 from .base import BaseController
 
 __all__ = ["ConstantController", "RuleBasedController", "RandomController"]
@@ -101,8 +103,7 @@ class RandomController(BaseController):
 
     def reset(self, spec, model=None, seed=None):
         super().reset(spec, model, seed)
-        self._delta = np.where(np.isfinite(spec.max_change), spec.max_change,
-                               spec.high - spec.low)
+        self._delta = delta_scale(spec)
         self._k = 0
         self._z = np.zeros(spec.n_act)
 
@@ -111,4 +112,4 @@ class RandomController(BaseController):
         if self._k % int(self.hold) == 0:
             self._z = self.rng.uniform(-self.scale, self.scale, self.spec.n_act)
         self._k += 1
-        return np.clip(prev + self._delta * self._z, self.spec.low, self.spec.high)
+        return delta_to_action(self._z, prev, self.spec, self._delta)

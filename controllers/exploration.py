@@ -54,6 +54,8 @@ from numbers import Real
 
 import numpy as np
 
+from plants.actions import delta_scale, feasible_interval
+
 from .base import BaseController
 
 __all__ = ["SafeExplorationController", "PHYSICAL_RANGE_C", "A1_ALLOWABLE_C"]
@@ -183,8 +185,7 @@ class SafeExplorationController(BaseController):
             for obs_name, act_name, sign in spec.control_loops:
                 if obs_name == zone:
                     self._sign[z, spec.action_index(act_name)] = sign
-        self._delta = np.where(np.isfinite(spec.max_change), spec.max_change,
-                               spec.high - spec.low)
+        self._delta = delta_scale(spec)
         self._amp = self._vector_option(self.amplitude, spec.n_act, "amplitude") \
             * (spec.high - spec.low)
         self._pid.reset(spec, model, seed)
@@ -267,8 +268,7 @@ class SafeExplorationController(BaseController):
             self.fallback_steps += 1
             self._offset *= self._pull_back(np.where(up < 0, -np.inf, np.inf),
                                             np.where(down < 0, -np.inf, np.inf))
-        lo = np.maximum(spec.low, prev - spec.max_change)
-        hi = np.minimum(spec.high, prev + spec.max_change)
+        lo, hi = feasible_interval(spec, prev)
         action = np.clip(pid + self._offset, lo, hi)
         # what was applied is the excitation now: a clipped move is not stored up
         self._offset = action - pid

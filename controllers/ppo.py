@@ -38,6 +38,7 @@ from typing import Any, Mapping
 import gymnasium as gym
 import numpy as np
 
+from plants.actions import SafeActions, delta_to_action
 from plants.spec import PlantSpec
 
 from .base import BaseController, make_plant
@@ -65,19 +66,6 @@ def _require_sb3():
                           "pip install 'hvac-control-toolkit[rl]' "
                           "(or pip install 'stable-baselines3>=2.3')") from exc
     return stable_baselines3
-
-
-def delta_scale(spec: PlantSpec) -> np.ndarray:
-    """Δ of the safety-aware action space: the rate limit, or the whole range where unlimited."""
-    dmax = spec.max_change
-    return np.where(np.isfinite(dmax), dmax, spec.high - spec.low)
-
-
-def delta_to_action(z, previous, spec: PlantSpec) -> np.ndarray:
-    """``clip(previous + Δ·clip(z, -1, 1), low, high)`` in plant units."""
-    z = np.clip(np.asarray(z, dtype=float).reshape(spec.n_act), -1.0, 1.0)
-    return np.clip(np.asarray(previous, dtype=float) + delta_scale(spec) * z,
-                   spec.low, spec.high)
 
 
 class ObsNormaliser:
@@ -151,6 +139,7 @@ class DeltaActionEnv(gym.Env):
     def __init__(self, env, normaliser: ObsNormaliser | None = None):
         super().__init__()
         self.env = env
+        self.safe_env = SafeActions(env)
         self.spec_ = env.plant_spec
         self.normaliser = normaliser or ObsNormaliser(self.spec_)
         n = self.normaliser.size
@@ -160,17 +149,20 @@ class DeltaActionEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        obs, info = self.env.reset(seed=seed, options=options)
+        obs, info = self.safe_env.reset(seed=seed, options=options)
         self.previous_action = np.asarray(info["previous_action"], dtype=float).copy()
         return self.normaliser(obs, self.previous_action), info
 
     def to_action(self, z) -> np.ndarray:
         """Absolute action for delta ``z`` from the current previous action."""
+        z = np.asarray(z, dtype=float).reshape(self.spec_.n_act)
         return delta_to_action(z, self.previous_action, self.spec_)
 
     def step(self, z):
+        # Through the safety layer, as every controller is scored: a change of the law
+        # reaches training and scoring alike (a delta action already obeys it).
         action = self.to_action(z)
-        obs, reward, terminated, truncated, info = self.env.step(action)
+        obs, reward, terminated, truncated, info = self.safe_env.step(action)
         self.previous_action = np.asarray(info["previous_action"], dtype=float).copy()
         info = dict(info, action=action)
         return (self.normaliser(obs, self.previous_action), float(reward), bool(terminated),
@@ -519,7 +511,7 @@ class PPOController(BaseController):
             return self._previous.copy()
         x = self._normaliser(obs, previous)
         z, _ = self._model.predict(x, deterministic=True)
-        action = delta_to_action(z, previous, spec)
+        action = delta_to_action(np.asarray(z, dtype=float).reshape(spec.n_act), previous, spec)
         self._previous = action
         return action
 

@@ -21,7 +21,7 @@ PACKAGES = ("plants", "controllers", "toolkit")
 #: What each package may import of the others: a module name and everything below it.
 ALLOWED = {
     "plants": (),
-    "controllers": ("plants.spec",),
+    "controllers": ("plants.spec", "plants.actions"),
     "toolkit": ("plants", "controllers"),
 }
 

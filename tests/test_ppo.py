@@ -12,8 +12,8 @@ import stable_baselines3  # noqa: F401,E402  (the rl extra is part of the test i
 
 import plants
 import toolkit
-from controllers.ppo import (PAPER_PPO, DeltaActionEnv, ObsNormaliser, PPOController,
-                             delta_to_action)
+from controllers.ppo import PAPER_PPO, DeltaActionEnv, ObsNormaliser, PPOController
+from plants.actions import delta_to_action
 
 TINY = dict(train_timesteps=512, n_steps=256, batch_size=64, n_epochs=1, train_days=2)
 

@@ -17,7 +17,7 @@ import plants
 import toolkit
 from controllers.base import BaseController
 from toolkit import metrics
-from toolkit.safety import SafetyLayer
+from plants.actions import SafetyLayer
 
 DataCenter = plants.plant_class("datacenter")
 SPEC = DataCenter.plant_spec

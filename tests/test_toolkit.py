@@ -10,7 +10,7 @@ import pytest
 import plants
 import toolkit
 from toolkit import metrics
-from toolkit.safety import SafetyLayer
+from plants.actions import SafetyLayer
 
 DC = plants.plant_class("datacenter").plant_spec
 DAY = toolkit.Scenario(city="SF", days=1)

@@ -6,17 +6,18 @@
 >>> sorted(results.table["controller"])
 ['pid', 'rule-based']
 """
+from plants.actions import SafeActions, SafetyLayer, SafetyResult
+
 from .compare import CompareError, RolloutTask, compare, run_task
 from .crossvalidate import CrossValidation, crossvalidate
 from .loop import Step, steps
 from .results import Results
 from .rollout import RolloutError, RolloutResult, build_plant, rollout
-from .safety import SafetyLayer, SafetyResult
 from .scenario import Scenario
 from .store import ResultStore
 from .sweep import Sweep, sweep
 
 __all__ = ["compare", "crossvalidate", "CrossValidation", "rollout", "steps", "Step",
-           "Scenario", "Results", "SafetyLayer", "SafetyResult", "RolloutResult",
+           "Scenario", "Results", "SafetyLayer", "SafetyResult", "SafeActions", "RolloutResult",
            "RolloutError", "CompareError", "RolloutTask", "run_task", "build_plant", "sweep",
            "Sweep", "ResultStore"]

@@ -18,7 +18,7 @@ import numpy as np
 from controllers.base import BaseController
 from plants.spec import PlantSpec, Transition
 
-from .safety import SafetyLayer, SafetyResult
+from plants.actions import SafeActions, SafetyResult, UnsafeActionError
 
 __all__ = ["steps", "Step", "RolloutError"]
 
@@ -75,14 +75,16 @@ def _non_finite(spec: PlantSpec, obs: np.ndarray, reward: float) -> str:
 
 
 def steps(env, controller, obs, info, n_steps: int | None = None, *,
-          previous=None, safety: SafetyLayer | None = None, observe: bool = True,
-          building_control: bool = False, where: str = "") -> Iterator[Step]:
+          previous=None, observe: bool = True, building_control: bool = False,
+          where: str = "") -> Iterator[Step]:
     """Run ``controller`` on ``env`` from ``(obs, info)``, yielding each :class:`Step`.
 
     Parameters
     ----------
-    env : PlantEnv
-        A plant already reset (its spec is ``env.plant_spec``).
+    env : PlantEnv or plants.actions.SafeActions
+        A plant already reset (its spec is ``env.plant_spec``); every action reaches it
+        through the safety layer (:class:`~plants.actions.SafeActions`, wrapped here if it
+        is not already).
     controller : Controller
         Already reset on that spec.
     obs, info :
@@ -91,10 +93,8 @@ def steps(env, controller, obs, info, n_steps: int | None = None, *,
         Steps to run at most; default ``env.n_steps``. The loop also ends after a step that
         terminates or truncates the episode.
     previous : array_like, optional
-        The action applied in the step before, for the rate limits; default the plant's
-        nominal action (as after a reset).
-    safety : SafetyLayer, optional
-        Default a fresh one for the plant's spec.
+        The action applied in the step before, for the rate limits; default the wrapper's
+        (the plant's nominal action for a fresh wrapper, as after a reset).
     observe : bool
         Call ``controller.observe`` after each step (skipped for a controller that keeps the
         base class's no-op ``observe``).
@@ -116,42 +116,42 @@ def steps(env, controller, obs, info, n_steps: int | None = None, *,
     """
     spec: PlantSpec = env.plant_spec
     where = where or f"controller {getattr(controller, 'name', type(controller).__name__)!r}"
-    safety = safety or SafetyLayer(spec)
-    previous = np.array(spec.nominal_action if previous is None else previous, dtype=float)
+    safe_env = env if isinstance(env, SafeActions) else SafeActions(env)
+    if previous is not None:
+        safe_env.previous = np.array(previous, dtype=float)
     forecast_steps = int(getattr(controller, "forecast_steps", 0) or 0)
     # Controllers that keep the base class's no-op observe() skip building Transitions.
     observes = observe and getattr(type(controller), "observe", None) is not \
         BaseController.observe
-    for k in range(env.n_steps if n_steps is None else n_steps):
+    plant = safe_env.unwrapped
+    for k in range(plant.n_steps if n_steps is None else n_steps):
         if forecast_steps:
-            info["forecast"] = env.forecast(forecast_steps)
+            info["forecast"] = plant.forecast(forecast_steps)
         if building_control:
             decision_ms = 0.0
             try:
-                next_obs, reward, terminated, truncated, next_info = env.step_building_control()
+                next_obs, reward, terminated, truncated, next_info = \
+                    safe_env.step_building_control()
             except Exception as exc:
                 raise RolloutError(f"{where}: plant {spec.name!r} failed at step {k}: "
-                                f"{type(exc).__name__}: {exc}") from exc
-            requested = np.asarray(next_info["applied_action"], dtype=float)
-            untouched = np.zeros(spec.n_act, dtype=bool)
-            safe = SafetyResult(requested, False, untouched, untouched, untouched)
+                                   f"{type(exc).__name__}: {exc}") from exc
+            requested = safe_env.last.action
         else:
             t0 = time.perf_counter_ns()
             try:
                 requested = controller.act(obs, info)
             except Exception as exc:
                 raise RolloutError(f"{where}: act() raised at step {k}: "
-                                f"{type(exc).__name__}: {exc}") from exc
+                                   f"{type(exc).__name__}: {exc}") from exc
             decision_ms = (time.perf_counter_ns() - t0) * 1e-6
             try:
-                safe = safety.apply(requested, previous)
-            except (TypeError, ValueError) as exc:
+                next_obs, reward, terminated, truncated, next_info = safe_env.step(requested)
+            except UnsafeActionError as exc:
                 raise RolloutError(f"{where}: unusable action at step {k}: {exc}") from exc
-            try:
-                next_obs, reward, terminated, truncated, next_info = env.step(safe.action)
             except Exception as exc:
                 raise RolloutError(f"{where}: plant {spec.name!r} failed at step {k}: "
-                                f"{type(exc).__name__}: {exc}") from exc
+                                   f"{type(exc).__name__}: {exc}") from exc
+        safe: SafetyResult = safe_env.last
         next_obs = np.asarray(next_obs, dtype=float)
         if not (math.isfinite(next_obs.sum()) and math.isfinite(reward)):
             raise RolloutError(f"{where}: plant {spec.name!r} returned "

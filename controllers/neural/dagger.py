@@ -55,6 +55,8 @@ import torch
 from torch import nn
 
 from . import checkpoint as checkpoint_format
+from plants.actions import delta_scale, delta_to_action
+
 from .dynamics import guarded_epoch
 from .mbrl import MBRLController, _positive_int
 
@@ -297,9 +299,7 @@ class DAggerController(MBRLController):
         self.policy_trainings = self.policy_failures = 0
         self.policy_reports = []
         self.labels: deque = deque(maxlen=self.label_capacity)   # (history, state, z)
-        self._delta = np.minimum(np.asarray(spec.max_change, dtype=float),
-                                 np.asarray(spec.high, dtype=float)
-                                 - np.asarray(spec.low, dtype=float))
+        self._delta = delta_scale(spec)
         self._next_policy_train = None     # set at the dynamics model's first training
         self._policy_steps = 0
         self._pending = None               # what the MPC labels in observe (policy steps)
@@ -367,7 +367,7 @@ class DAggerController(MBRLController):
         if self.policy_trained:
             tp = time.perf_counter()
             z = self.policy_z(np.concatenate([hs, ha], axis=1), state)
-            action = np.clip(prev + self._delta * z, lo, hi)
+            action = delta_to_action(z, prev, self.spec, self._delta)
             entry.update(phase="policy", z=z, policy_ms=(time.perf_counter() - tp) * 1e3)
             if self._policy_steps % self.label_every == 0:
                 self._pending = (hs, ha, state, prev, lo, hi)

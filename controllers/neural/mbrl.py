@@ -51,6 +51,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from plants.actions import feasible_interval
 from plants.spec import PlantSpec
 
 from ..base import BaseController
@@ -533,8 +534,7 @@ class MBRLController(BaseController):
                 action = (fallback if self._fallback is self._default
                           else np.asarray(self._default.act(obs, info), dtype=float))
             else:
-                lo = np.maximum(spec.low, prev - spec.max_change)
-                hi = np.minimum(spec.high, prev + spec.max_change)
+                lo, hi = feasible_interval(spec, prev)
                 if history is None:
                     # the fallback may sit far from the planner's last action (PID's fixed
                     # flows): move towards it within the rate limit

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from plants.actions import delta_scale
 from plants.spec import PlantSpec
 
 __all__ = ["ShootingMPC", "RewardTerms", "PlanResult", "SAMPLERS", "PESSIMISM"]
@@ -274,7 +275,7 @@ class ShootingMPC:
         f32 = dict(dtype=torch.float32, device=self.device)
         self._low = torch.as_tensor(spec.low, **f32)
         self._high = torch.as_tensor(spec.high, **f32)
-        self._delta = torch.as_tensor(np.minimum(spec.max_change, spec.high - spec.low), **f32)
+        self._delta = torch.as_tensor(delta_scale(spec), **f32)
         self._discount = self.gamma ** torch.arange(self.horizon, **f32)
         self._init_options(sampler, cem_iterations, elite_fraction, cem_init_std, cem_min_std,
                            warm_start, pessimism, kappa)

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from plants.actions import feasible_interval
+
 from ..exploration import SafeExplorationController
 from ..pid import PIDController
 from .arx import fit_arx
@@ -119,6 +121,4 @@ class OnlineIdentification:
                                              * self.options.excitation * step_size)
         base = (self._baseline.act(obs, info) if self._baseline is not None
                 else np.asarray(spec.nominal_action, float))
-        lo = np.maximum(spec.low, u_prev - spec.max_change)
-        hi = np.minimum(spec.high, u_prev + spec.max_change)
-        return np.clip(base + self._dither, lo, hi)
+        return np.clip(base + self._dither, *feasible_interval(spec, u_prev))

@@ -81,6 +81,8 @@ import warnings
 
 import numpy as np
 
+from plants.actions import feasible_interval
+
 from ..base import BaseController, weight_matrix
 from ..estimators import typical_scale
 from .identification import OnlineIdentification
@@ -494,8 +496,7 @@ class LinearMPCController(BaseController):
     def _decide(self, status, prev, step):
         """The action to play, the fallback kind (or None) and the predicted excursion."""
         spec = self.spec
-        lo = np.maximum(spec.low, prev - spec.max_change)
-        hi = np.minimum(spec.high, prev + spec.max_change)
+        lo, hi = feasible_interval(spec, prev)
         U = self.mpc.U.value
         if status in SOLVED and U is not None and np.all(np.isfinite(U)):
             self.plan = self.source.u0 + self._input_scale * U.T

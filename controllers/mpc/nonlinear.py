@@ -116,6 +116,8 @@ import time
 import casadi as ca
 import numpy as np
 
+from plants.actions import feasible_interval
+
 from ..base import BaseController
 from ..estimators import make_estimator, typical_scale
 from ..linearize import continuous_jacobians, jacobian_function, sensor_outputs
@@ -805,8 +807,7 @@ class NonlinearMPCController(BaseController):
                 proposal = self.plan[self._plan_age]
             else:
                 proposal = u_prev
-        lo = np.maximum(spec.low, u_prev - spec.max_change)
-        hi = np.minimum(spec.high, u_prev + spec.max_change)
+        lo, hi = feasible_interval(spec, u_prev)
         action = np.clip(np.where(np.isfinite(proposal), proposal, u_prev), lo, hi)
         if self.timing == "end" and self._x is not None and not fallback:
             self._predicted_end = states[1][self._measured]

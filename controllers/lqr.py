@@ -40,9 +40,10 @@ Controllers: ``lqr`` (:class:`LQRController`, on the reduced-order observer by d
 """
 from __future__ import annotations
 
+import control
 import numpy as np
 
-import control
+from plants.actions import feasible_interval
 
 from .base import BaseController, weight_matrix
 from .estimators import (augment_with_loads, build_estimator, default_loads,
@@ -323,8 +324,7 @@ class LQRController(BaseController):
         dx_s, du_s = steady_state_target(self.A, self.B, self._Ct, self._Dt, forced, need,
                                          self._input_scale)
         feedforward = self._u0 + du_s - self._Kx @ (x_hat - self._x0 - dx_s)
-        lo = np.maximum(spec.low, prev - spec.max_change)
-        hi = np.minimum(spec.high, prev + spec.max_change)
+        lo, hi = feasible_interval(spec, prev)
         error = np.zeros_like(self._integral) if first else obs[self._track_obs] - self._target
         trial = self._integral + error
         raw = feedforward - self._Kq @ trial

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from plants.actions import feasible_interval
+
 from .base import BaseController
 
 __all__ = ["PIDController"]
@@ -76,8 +78,7 @@ class PIDController(BaseController):
         dy = np.zeros_like(y) if self._last_y is None else y - self._last_y
         self._last_y = y
         prev = np.asarray(info.get("previous_action", spec.nominal_action), dtype=float)
-        lo = np.maximum(spec.low, prev - spec.max_change)[self._u]
-        hi = np.minimum(spec.high, prev + spec.max_change)[self._u]
+        lo, hi = (bound[self._u] for bound in feasible_interval(spec, prev))
 
         def law(integral):
             return self._ff - self._sign * (self._kp * e + self._ki * integral + self._kd * dy)

@@ -62,6 +62,7 @@ import casadi as ca
 import numpy as np
 
 from .base import StatePlant, reject_unknown_options
+from .reward import RewardTerms
 from .spec import PIDGains, PlantModel, PlantSpec
 
 __all__ = ["SingleZonePlant", "NOMINAL_PARAMS", "UNCERTAIN_PARAMS", "NOMINAL_DISTURBANCE", "equilibrium"]
@@ -275,25 +276,6 @@ def equilibrium(params=None, flow=NOMINAL_FLOW, zone_temp=NOMINAL_ZONE_TEMP,
 _X0, _U0 = equilibrium()
 
 
-def _reward(T3, total_power):
-    """Per-step reward of the paper's code, in degF and W.
-
-    ``exp(-0.5 (T3 - 71)^2) - 0.1 dist(T3, [69, 73]) - 1e-5 P``: a bell around the target,
-    a linear penalty outside the comfort band, and a price on electric power.
-
-    Parameters
-    ----------
-    T3 : float
-        Zone temperature at the end of the step, degF.
-    total_power : float
-        Average fan plus chilled-water power over the step, W.
-    """
-    low, high = SingleZonePlant.plant_spec.comfort_band["T3"]
-    target = SingleZonePlant.plant_spec.comfort_target["T3"]
-    outside = max(low - T3, 0.0, T3 - high)
-    return float(np.exp(-0.5 * (T3 - target) ** 2) - 0.1 * outside - 1e-5 * total_power)
-
-
 # --------------------------------------------------------------------------- casadi objects
 
 def _model_functions(p):
@@ -434,6 +416,9 @@ class SingleZonePlant(StatePlant):
     disturbance_names = _DIST_NAMES
     disturbance_units = _DIST_UNITS
     state_names = _STATE_NAMES
+    #: The paper code's reward in degF and W: ``exp(-0.5 (T3 - 71)²) - 0.1 dist(T3,
+    #: [69, 73]) - 1e-5 P`` (see :mod:`plants.reward`).
+    _reward = RewardTerms.from_spec(plant_spec)
 
     _OPTIONS = ("days", "start_day", "city", "weather", "load_profile", "load_noise",
                 "load_step")
@@ -534,7 +519,7 @@ class SingleZonePlant(StatePlant):
         P_fan, P_chw = average[0], average[1]
         obs = np.array([x_end[0], x_end[1], x_end[2], P_fan, P_chw])
         extra = {"heat_flows": dict(zip(_HEAT_FLOW_NAMES, (float(v) for v in average[2:])))}
-        return obs, _reward(x_end[1], P_fan + P_chw), extra
+        return obs, self._reward.value((x_end[1],), P_fan + P_chw), extra
 
     # ------------------------------------------------------------------ public helpers
     def stored_energy(self) -> float:

@@ -52,3 +52,32 @@ def test_ppo_trains_through_the_same_wrapper_and_its_deltas_obey_the_law():
     for _ in range(20):
         env.step(rng.uniform(-1, 1, 4))
     assert isinstance(env.safe_env, SafeActions) and env.safe_env.layer.interventions == 0
+
+
+@pytest.mark.parametrize("name", ["datacenter", "single-zone"])
+def test_the_plant_and_the_planner_evaluate_one_reward(name):
+    from plants.reward import RewardTerms
+    env = plants.make(name, days=1)
+    spec = env.plant_spec
+    terms = RewardTerms.from_spec(spec)
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        obs, reward, *_ = env.step(rng.uniform(spec.low, spec.high))
+        temps = [obs[spec.obs_index(z)] for z in spec.comfort_band]
+        power = sum(obs[spec.obs_index(p)] for p in spec.power_observations)
+        assert terms.value(temps, power) == reward
+        planned, _ = terms.evaluate(torch.as_tensor(obs[None], dtype=torch.float64))
+        assert float(planned[0]) == pytest.approx(reward, rel=1e-12, abs=1e-12)
+
+
+def test_the_reward_is_per_zone():
+    import dataclasses
+
+    from plants.reward import RewardTerms
+    spec = plants.make("datacenter").plant_spec
+    other = dataclasses.replace(spec, comfort_band={"T_west": (22.0, 25.0),
+                                                    "T_east": (18.0, 27.0)})
+    hot = (26.0, 26.0)
+    assert RewardTerms.from_spec(spec).value(hot, 0.0) < \
+        RewardTerms.from_spec(other).value(hot, 0.0)

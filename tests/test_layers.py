@@ -2,8 +2,10 @@
 
 - ``plants`` imports neither ``controllers`` nor ``toolkit``;
 - ``controllers`` imports from ``plants`` only the types it receives (``plants.spec``:
-  ``PlantSpec``, ``PlantModel``, ``Transition``, ``FlowDemand``...), never a plant class,
-  ``plants.make`` or a simulator module, and never ``toolkit``;
+  ``PlantSpec``, ``PlantModel``, ``Transition``, ``FlowDemand``...) and the two small modules
+  beside it that define what a spec means (``plants.actions``: the safety law;
+  ``plants.reward``: the reward), never a plant class, ``plants.make`` or a simulator module,
+  and never ``toolkit``;
 - ``toolkit`` may import both.
 
 Every module of the three packages is parsed with :mod:`ast` (imports inside functions
@@ -21,7 +23,7 @@ PACKAGES = ("plants", "controllers", "toolkit")
 #: What each package may import of the others: a module name and everything below it.
 ALLOWED = {
     "plants": (),
-    "controllers": ("plants.spec", "plants.actions"),
+    "controllers": ("plants.spec", "plants.actions", "plants.reward"),
     "toolkit": ("plants", "controllers"),
 }
 
@@ -80,7 +82,8 @@ def layer_violations(root: Path = ROOT) -> list:
 def test_layers_hold():
     bad = layer_violations()
     assert not bad, ("imports that break the layers (plants <- controllers <- toolkit; "
-                     "controllers may use plants.spec only):\n  " + "\n  ".join(bad))
+                     "controllers may use plants.spec, plants.actions and plants.reward "
+                     "only):\n  " + "\n  ".join(bad))
 
 
 def test_the_scan_sees_lazy_relative_and_from_imports(tmp_path):

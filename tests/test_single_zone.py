@@ -192,9 +192,10 @@ def test_average_power_equals_instantaneous_for_constant_input(model):
 
 
 def test_reward_is_highest_at_target_and_penalises_power():
-    assert sz._reward(71.0, 0.0) == pytest.approx(1.0)
-    assert sz._reward(74.0, 0.0) == pytest.approx(np.exp(-4.5) - 0.1)
-    assert sz._reward(71.0, 30000.0) == pytest.approx(0.7)
+    reward = sz.SingleZonePlant._reward.value
+    assert reward((71.0,), 0.0) == pytest.approx(1.0)
+    assert reward((74.0,), 0.0) == pytest.approx(np.exp(-4.5) - 0.1)
+    assert reward((71.0,), 30000.0) == pytest.approx(0.7)
 
 
 # --------------------------------------------------------------------------- model and mismatch

@@ -9,12 +9,12 @@ calendar and the same reward.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .. import weather as weather_data
+from ..reward import RewardTerms
 from ..spec import AdditiveLoad, PIDGains, PlantSpec
 from .physics import cpu_loading_schedule
 
@@ -137,6 +137,10 @@ def _is_leap(year: int) -> bool:
     return year % 4 == 0 and (year % 100 != 0 or year % 400 == 0)
 
 
+#: The paper's reward on the data center (per zone: each zone's band and target).
+_REWARD = RewardTerms.from_spec(DATACENTER_SPEC)
+
+
 class DataCenterScenario:
     """Weather, CPU loading, calendar and reward of one data-center episode setup.
 
@@ -204,10 +208,4 @@ class DataCenterScenario:
         Zhang et al., BuildSys '19, §5.1.2, with λ1 = 0.5, λ2 = 0.1, λP = 1e-5, in the signs
         of the authors' code (github.com/vermouth1992/mbrl-hvac).
         """
-        lo, hi = self.spec.comfort_band["T_west"]
-        target = self.spec.comfort_target["T_west"]
-        r = 0.0
-        for t in temps:
-            outside = lo - t if t < lo else (t - hi if t > hi else 0.0)
-            r += math.exp(-0.5 * (t - target) ** 2) - 0.1 * outside
-        return r - 1e-5 * total_power
+        return _REWARD.value(temps, total_power)

@@ -199,9 +199,11 @@ class PPOController(BaseController):
         Environment steps ``reset`` trains for when no trained policy exists. Default
         ``7008 * 100`` = 700 800 steps, the paper's 100 iterations (~20 simulated years at
         15-min steps; tens of minutes on a laptop CPU).
-    n_steps, batch_size, n_epochs, learning_rate, gamma, gae_lambda, clip_range, ent_coef,
-    vf_coef, max_grad_norm :
-        PPO settings; defaults are the paper's (:data:`PAPER_PPO`).
+    n_steps, batch_size, n_epochs : int
+        PPO's rollout length, minibatch size and epochs per update; defaults are the
+        paper's (:data:`PAPER_PPO`).
+    learning_rate, gamma, gae_lambda, clip_range, ent_coef, vf_coef, max_grad_norm : float
+        PPO's other settings; defaults are the paper's (:data:`PAPER_PPO`).
     policy_kwargs : dict, optional
         Passed to stable-baselines3 (e.g. ``{"net_arch": [64, 64]}``); default SB3's MLP.
     train_plant : str, optional

@@ -1,0 +1,50 @@
+"""Every option of every registered plant and controller is documented and an unknown one is
+refused (issue 14, item 4's meta-test, in python-control's spirit)."""
+import inspect
+import re
+
+import pytest
+
+import controllers
+import plants
+
+
+def _documented_parameters(cls) -> set:
+    """Names on numpydoc parameter lines (``name : type`` or ``a, b : type``) of the class's
+    docstrings and its bases' in this project."""
+    names = set()
+    for klass in cls.__mro__:
+        if klass.__module__.split(".")[0] not in ("controllers", "plants"):
+            continue
+        for doc in (klass.__doc__, klass.__dict__.get("__init__", None).__doc__
+                    if "__init__" in klass.__dict__ else None):
+            for line in inspect.cleandoc(doc or "").splitlines():
+                match = re.match(r"^\s*([A-Za-z_][\w, ]*?)\s*:(\s|$)", line)
+                if match:
+                    names.update(n.strip() for n in match.group(1).split(","))
+    return names
+
+
+def _options(kind, name):
+    if kind == "controller":
+        return list(controllers.controller_class(name).OPTIONS)
+    return list(plants.plant_class(name)._OPTIONS)
+
+
+CASES = [("controller", n) for n in controllers.names()] + [("plant", n) for n in plants.names()]
+
+
+@pytest.mark.parametrize("kind, name", CASES)
+def test_every_option_is_documented(kind, name):
+    cls = (controllers.controller_class if kind == "controller" else plants.plant_class)(name)
+    options = _options(kind, name)
+    assert options, f"{name} declares no options"
+    undocumented = sorted(set(options) - _documented_parameters(cls))
+    assert not undocumented, f"{kind} {name!r}: options without a docstring entry: {undocumented}"
+
+
+@pytest.mark.parametrize("kind, name", CASES)
+def test_an_unknown_option_is_refused_by_name(kind, name):
+    make = controllers.make if kind == "controller" else plants.make
+    with pytest.raises(TypeError, match="no_such_option"):
+        make(name, no_such_option=1)

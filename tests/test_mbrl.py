@@ -59,15 +59,11 @@ def test_protocol_on_the_plant():
     ctrl = MBRLController(**dict(SMALL, init_steps=96, dataset_days=1))
     obs, info = env.reset(seed=1)
     ctrl.reset(env.plant_spec, None, 1)
-    for k in range(env.n_steps):
-        action = ctrl.act(obs, info)
+    for step in toolkit.steps(env, ctrl, obs, info):
+        action = step.requested
         assert action.shape == (SPEC.n_act,) and np.all(np.isfinite(action))
         assert np.all(action >= SPEC.low - 1e-9) and np.all(action <= SPEC.high + 1e-9)
-        next_obs, reward, term, trunc, next_info = env.step(action)
-        ctrl.observe(Transition(obs, action, reward, next_obs, term, trunc, next_info))
-        obs, info = next_obs, next_info
-        if term or trunc:
-            break
+        assert not step.safe.intervened                # its actions obey the law already
     assert ctrl.train_env_steps == env.n_steps == 192
     assert ctrl.trainings == 2 and ctrl.trained
     assert ctrl.dataset_steps() <= 96               # FIFO of one day

@@ -93,12 +93,11 @@ def test_protocol_reset_trains_and_actions_are_safe():
     c.reset(spec, None, 0)
     assert c.trained
     assert c.train_env_steps >= TINY["train_timesteps"]
-    for _ in range(20):
-        a = c.act(obs, info)
+    for step in toolkit.steps(env, c, obs, info, 20):
+        a = step.requested
         assert a.shape == (4,) and np.all(np.isfinite(a))
         assert np.all(a >= spec.low) and np.all(a <= spec.high)
-        assert _within_rate(a, info["previous_action"], spec)
-        obs, r, term, trunc, info = env.step(a)
+        assert _within_rate(a, step.info["previous_action"], spec)
     # a second reset keeps the policy (no retraining)
     model = c._model
     c.reset(spec, None, 1)

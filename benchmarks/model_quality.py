@@ -60,20 +60,20 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     import pandas as pd
-    import torch
 
     from toolkit.model_quality import deviation_table
+    from toolkit.threads import torch_threads
 
-    torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
-    table, details = deviation_table(
-        args.plant, windows=tuple(args.windows), cities=tuple(args.cities),
-        horizon=args.horizon, train_days=args.train_days, test_days=args.test_days,
-        epochs=args.epochs, hidden=args.hidden, seed=args.seed, data=args.data,
-        batch=args.batch, lr=args.lr,
-        train_start=args.train_start, test_start=args.test_start, stride=args.stride,
-        rel_floor=args.rel_floor, floor=args.floor, norm=args.norm, device=args.device,
-        progress=not args.no_progress, details=True, readout=args.readout)
+    with torch_threads(args.threads):
+        table, details = deviation_table(
+            args.plant, windows=tuple(args.windows), cities=tuple(args.cities),
+            horizon=args.horizon, train_days=args.train_days, test_days=args.test_days,
+            epochs=args.epochs, hidden=args.hidden, seed=args.seed, data=args.data,
+            batch=args.batch, lr=args.lr,
+            train_start=args.train_start, test_start=args.test_start, stride=args.stride,
+            rel_floor=args.rel_floor, floor=args.floor, norm=args.norm, device=args.device,
+            progress=not args.no_progress, details=True, readout=args.readout)
     wall = time.perf_counter() - t0
 
     print(f"\nmean {args.horizon}-step deviation d_H (%), plant {args.plant}, "

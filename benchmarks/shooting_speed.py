@@ -40,6 +40,7 @@ import torch             # noqa: E402
 
 from controllers.neural import DynamicsModel, ShootingMPC, WindowDataset  # noqa: E402
 from plants.datacenter import DataCenterPlant  # noqa: E402
+from toolkit.threads import torch_threads  # noqa: E402
 
 TARGET_MS = 25.0
 
@@ -222,7 +223,12 @@ def main(argv=None) -> int:
     parser.add_argument("--full-repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args(argv)
-    torch.set_num_threads(args.threads)
+    with torch_threads(args.threads):      # restored after: main() may run inside a process
+        return measure(args)
+
+
+def measure(args) -> int:
+    """The measurements of :func:`main` for its parsed ``args``."""
     spec = DataCenterPlant.plant_spec
     rng = np.random.default_rng(0)
     n_s, n_a = spec.n_obs + spec.n_act, spec.n_act

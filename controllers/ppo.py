@@ -15,8 +15,8 @@ Training is expensive (the paper: 100 iterations of 7008 steps, ~20 simulated ye
 * call :meth:`PPOController.train` once before :func:`toolkit.compare`; copies made by
   ``compare`` share the trained policy and do not retrain;
 * or let :meth:`~PPOController.reset` train with ``train_timesteps`` when no policy exists
-  (trainings are cached in this process by their configuration, so the copies ``compare``
-  makes for several scenarios train only once);
+  (the training is kept by the controller and shared with its copies, so the copies
+  ``compare`` makes of one controller for several scenarios train only once);
 * or load a saved policy with ``policy_path=`` (see :meth:`PPOController.save`).
 
 Requires the ``rl`` extra: ``pip install hvac-control-toolkit[rl]`` (stable-baselines3 >= 2.3).
@@ -28,6 +28,7 @@ Requires the ``rl`` extra: ``pip install hvac-control-toolkit[rl]`` (stable-base
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import io
 import inspect
@@ -54,8 +55,30 @@ PAPER_PPO = dict(n_steps=7008, batch_size=128, n_epochs=4, learning_rate=5e-3, g
 _TEMPERATURE_SCALE = {"degC": 30.0, "°C": 30.0, "C": 30.0, "K": 30.0, "degF": 54.0, "°F": 54.0,
                       "F": 54.0}
 
-# Trained models of this process, keyed by the training configuration (see PPOController.reset).
-_CACHE: dict = {}
+
+@contextlib.contextmanager
+def _global_rngs_kept(device):
+    """Run stable-baselines3 and give the process's random generators back as they were.
+
+    SB3 seeds and draws from the global generators (``set_random_seed`` seeds Python's
+    ``random``, numpy's and torch's; the policy's initialisation, the action sampling and
+    the minibatch shuffles draw from them), and on CUDA sets cuDNN's ``deterministic`` and
+    ``benchmark``. Inside the block they are SB3's, so its draws are what they would be
+    without the block; after it the caller's states and flags are back.
+    """
+    import random
+
+    import torch
+    cuda = torch.cuda.is_available() and (torch.cuda.is_initialized() or device != "cpu")
+    states = random.getstate(), np.random.get_state()
+    cudnn = torch.backends.cudnn.deterministic, torch.backends.cudnn.benchmark
+    try:
+        with torch.random.fork_rng(devices=range(torch.cuda.device_count()) if cuda else []):
+            yield
+    finally:
+        random.setstate(states[0])
+        np.random.set_state(states[1])
+        torch.backends.cudnn.deterministic, torch.backends.cudnn.benchmark = cudnn
 
 
 def _require_sb3():
@@ -226,8 +249,10 @@ class PPOController(BaseController):
     obs_offset, obs_scale : sequence, optional
         Override the observation normalisation (see :class:`ObsNormaliser`).
     cache : bool
-        Share trainings made by ``reset`` within this process between controllers with the same
-        configuration (default True), so the copies :func:`toolkit.compare` makes train once.
+        Keep the trainings made by ``reset`` (by their configuration) on this controller,
+        shared with its copies (default True), so the copies :func:`toolkit.compare` makes of
+        one controller object for its scenarios train once. Controllers built apart (a
+        ``(name, options)`` pair gives one per rollout) share nothing: each trains.
     verbose : int
         stable-baselines3 verbosity (default 0).
 
@@ -260,6 +285,8 @@ class PPOController(BaseController):
             raise ValueError(f"controller {self.name!r}: train_days must be positive, "
                              f"got {self.train_days!r}")
         self._model = None          # the SB3 PPO, shared (read-only) between copies
+        # trainings made by reset, by configuration: shared by this controller's copies only
+        self._trainings: dict = {}
         self._normaliser: ObsNormaliser | None = None
         self._trained_for: str | None = None    # plant name the policy was trained on
         self.invalid_observations = 0
@@ -272,11 +299,13 @@ class PPOController(BaseController):
         new = object.__new__(type(self))
         memo[id(self)] = new
         for key, value in self.__dict__.items():
-            new.__dict__[key] = value if key == "_model" else copy.deepcopy(value, memo)
+            new.__dict__[key] = (value if key in ("_model", "_trainings")
+                                 else copy.deepcopy(value, memo))
         return new
 
     def __getstate__(self):
         state = dict(self.__dict__)
+        state["_trainings"] = {}       # a copy in another process trains (or not) on its own
         if state.get("_model") is not None:      # SB3 objects pickle badly: ship the zip bytes
             buf = io.BytesIO()
             state["_model"].save(buf)
@@ -289,7 +318,8 @@ class PPOController(BaseController):
         self.__dict__.update(state)
         if data is not None:
             from stable_baselines3 import PPO
-            self._model = PPO.load(io.BytesIO(data), device=self.device)
+            with _global_rngs_kept(str(self.device)):    # load() seeds them with the saved seed
+                self._model = PPO.load(io.BytesIO(data), device=self.device)
 
     # ----------------------------------------------------------------------- training
     @property
@@ -345,12 +375,14 @@ class PPOController(BaseController):
         seed = self.seed if seed is None else int(seed)
         total = self.train_timesteps if total_timesteps is None else int(total_timesteps)
         env = self.make_env(plant, city, days, start_day)
-        set_random_seed(seed, using_cuda=str(self.device).startswith("cuda"))
-        model = sb3.PPO("MlpPolicy", env, seed=seed, device=self.device, verbose=self.verbose,
-                        policy_kwargs=self.policy_kwargs, **self._ppo_kwargs())
-        curve = _CurveCallback()
-        model.learn(total_timesteps=total, progress_bar=False,
-                    callback=curve if callback is None else [curve, callback])
+        with _global_rngs_kept(str(self.device)):
+            set_random_seed(seed, using_cuda=str(self.device).startswith("cuda"))
+            model = sb3.PPO("MlpPolicy", env, seed=seed, device=self.device,
+                            verbose=self.verbose, policy_kwargs=self.policy_kwargs,
+                            **self._ppo_kwargs())
+            curve = _CurveCallback()
+            model.learn(total_timesteps=total, progress_bar=False,
+                        callback=curve if callback is None else [curve, callback])
         self.learning_curve = curve.points
         env.close()
         self._model = model
@@ -460,8 +492,9 @@ class PPOController(BaseController):
         """
         sb3 = _require_sb3()
         env = _SpacesOnly(state["observation_size"], state["action_size"])
-        with warnings.catch_warnings():
-            # SB3's advice on batch sizes concerns training, which a loaded policy never does
+        with warnings.catch_warnings(), _global_rngs_kept(str(self.device)):
+            # SB3's advice on batch sizes concerns training, which a loaded policy never does;
+            # the initial weights it draws (then replaced) come from a forked generator
             warnings.simplefilter("ignore", UserWarning)
             return sb3.PPO("MlpPolicy", env, device=self.device, verbose=0,
                            policy_kwargs=state["policy_kwargs"], **self._ppo_kwargs())
@@ -488,13 +521,14 @@ class PPOController(BaseController):
             self.load(self.policy_path, spec)
         if self._model is None:
             key = self._cache_key(spec.name)
-            if self.cache and key in _CACHE:
-                self._model, self._normaliser, self.train_env_steps = _CACHE[key]
+            if self.cache and key in self._trainings:
+                self._model, self._normaliser, self.train_env_steps = self._trainings[key]
                 self._trained_for = spec.name
             else:
                 self.train(self.train_plant or spec.name)
                 if self.cache:
-                    _CACHE[key] = (self._model, self._normaliser, self.train_env_steps)
+                    self._trainings[key] = (self._model, self._normaliser,
+                                            self.train_env_steps)
         n_in = self._normaliser.size
         if (self._model.observation_space.shape != (n_in,) or n_in != spec.n_obs + spec.n_act
                 or self._model.action_space.shape != (spec.n_act,)):

@@ -1,4 +1,6 @@
 """The controller protocol, checked for every registered controller on every plant."""
+import copy
+
 import numpy as np
 import pytest
 
@@ -13,7 +15,14 @@ SMALL = {"ppo": dict(train_timesteps=256, n_steps=128, batch_size=64, n_epochs=1
                      train_days=1)}
 
 
+# Copies of one object share its trainings (PPO keeps them on the controller, not in the
+# process): PPO trains once per plant here, as compare's copies of one controller do.
+_SHARED = {name: controllers.make(name, **options) for name, options in SMALL.items()}
+
+
 def make_small(name):
+    if name in _SHARED:
+        return copy.deepcopy(_SHARED[name])
     return controllers.make(name, **SMALL.get(name, {}))
 
 

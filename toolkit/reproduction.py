@@ -196,6 +196,9 @@ def main_comparison(size="quick", cities=None, controllers=None, executor=None,
     size = get_size(size)
     cities = size.cities if cities is None else tuple(cities)
     ctrls = paper_controllers(size) if controllers is None else controllers
+    if controllers is None:     # one PPO object: the copies compare makes of it share a training
+        import controllers as controller_registry
+        ctrls["ppo"] = controller_registry.make(*ctrls["ppo"])
     results = compare("datacenter", ctrls, [_scenario(size, c) for c in cities],
                       executor=executor, progress=progress)
     if "rule-based" in set(results.table["controller"]):

@@ -33,6 +33,7 @@ from plants.spec import PlantSpec
 
 from .loop import RolloutError, steps
 from .scenario import Scenario
+from .threads import torch_threads
 from .trajectory import TrajectoryRecorder
 
 __all__ = ["rollout", "RolloutResult", "RolloutError", "build_plant", "PROGRESS_LOG_S",
@@ -212,21 +213,23 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
     time_left = TimeLeft(n, train_steps, round(86400.0 / spec.control_interval))
     time_left.mark(0, time.perf_counter())
     try:
-        for step in steps(env, controller, obs, info, n, building_control=building_control,
-                          where=where):
-            recorder.record(step)
-            learn_ns += step.observe_ns
-            k = step.k
-            if (k + 1) % 96 == 0:
-                if progress is not None:
-                    progress(96)
-                now = time.perf_counter()
-                time_left.mark(k + 1, now)
-                if now >= next_log:
-                    next_log = now + log_every
-                    logger.info("%s: step %d/%d (%.0f %%), %.0f s elapsed, about %.1f s left",
-                                where, k + 1, n, 100.0 * (k + 1) / n, now - start_wall,
-                                time_left.seconds_left())
+        # the controller's thread request (mbrl: option threads), restored after
+        with torch_threads(getattr(controller, "threads", None)):
+            for step in steps(env, controller, obs, info, n, building_control=building_control,
+                              where=where):
+                recorder.record(step)
+                learn_ns += step.observe_ns
+                k = step.k
+                if (k + 1) % 96 == 0:
+                    if progress is not None:
+                        progress(96)
+                    now = time.perf_counter()
+                    time_left.mark(k + 1, now)
+                    if now >= next_log:
+                        next_log = now + log_every
+                        logger.info("%s: step %d/%d (%.0f %%), %.0f s elapsed, about %.1f s left",
+                                    where, k + 1, n, 100.0 * (k + 1) / n, now - start_wall,
+                                    time_left.seconds_left())
     except BaseException:
         env.close()     # a simulator process or thread must not outlive its rollout
         raise

@@ -139,8 +139,10 @@ class MBRLController(BaseController):
     device : str
         ``"auto"`` (CUDA when available, else CPU), ``"cpu"`` or ``"cuda"``.
     threads : int or None
-        ``torch.set_num_threads`` when the planner is built (2, the target laptop's cores);
-        ``None`` leaves torch's setting alone.
+        Torch threads this controller asks for (2, the target laptop's cores): the caller
+        sets them around its work and restores them after (:func:`toolkit.rollout` does,
+        :func:`toolkit.threads.torch_threads`); the controller itself sets none. ``None``:
+        no request, torch's setting as the caller has it.
     method : str
         Rollout of the planner: ``"incremental"`` (exact, fast), ``"full"`` or ``"stateful"``.
     obs_range : (array_like, array_like) or None

@@ -105,7 +105,10 @@ class ShootingMPC:
         State columns holding the previous action (default: the ``spec.n_act`` after the
         observation, when the state is that wide; ``None`` otherwise).
     threads : int or None
-        ``torch.set_num_threads`` at construction (default 2); ``None`` leaves it.
+        The torch thread count this planner asks for (default 2), kept as :attr:`threads`;
+        the planner sets none itself: its caller applies it around the planning
+        (:func:`toolkit.threads.torch_threads`, as :func:`toolkit.rollout` does for
+        ``mbrl``). ``None``: no request.
     seed : int, optional
         Seed of the candidate sampling.
     sampler : {"uniform", "cem"}
@@ -173,8 +176,7 @@ class ShootingMPC:
         if reward is not None and not isinstance(reward, RewardTerms):
             raise TypeError(f"reward must be a RewardTerms or None, got {type(reward).__name__}")
         self.reward = RewardTerms.from_spec(spec) if reward is None else reward
-        if threads is not None:
-            torch.set_num_threads(int(threads))
+        self.threads = None if threads is None else int(threads)   # a request: not applied
         self.device = getattr(model, "device", torch.device("cpu"))
         self.generator = torch.Generator().manual_seed(
             int(np.random.SeedSequence(seed).generate_state(1)[0]))

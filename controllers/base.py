@@ -7,6 +7,8 @@ model-based control), ``act`` every step to get an *absolute* action in plant un
 """
 from __future__ import annotations
 
+import inspect
+
 from typing import Any, Mapping, Protocol, runtime_checkable
 
 import numpy as np
@@ -104,6 +106,19 @@ class BaseController:
     OPTIONS: dict = {}
     forecast_steps = 0
     needs_model = False
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        # ``inspect.signature``, ``help()`` and notebooks' completion show the declared
+        # options, not ``(**options)``, for a class that takes its options through this
+        # ``__init__`` (one whose own ``__init__`` takes only ``**options``).
+        init = inspect.signature(cls.__init__).parameters.values()
+        if [p.kind for p in init][1:] == [inspect.Parameter.VAR_KEYWORD]:
+            cls.__signature__ = inspect.Signature(
+                [inspect.Parameter(key, inspect.Parameter.KEYWORD_ONLY, default=default)
+                 for key, default in cls.OPTIONS.items()]
+                + [inspect.Parameter("name", inspect.Parameter.KEYWORD_ONLY,
+                                     default=cls.name)])
 
     def __init__(self, **options):
         unknown = sorted(set(options) - set(self.OPTIONS) - {"name"})

@@ -48,3 +48,12 @@ def test_an_unknown_option_is_refused_by_name(kind, name):
     make = controllers.make if kind == "controller" else plants.make
     with pytest.raises(TypeError, match="no_such_option"):
         make(name, no_such_option=1)
+
+
+@pytest.mark.parametrize("name", controllers.names())
+def test_a_controllers_signature_shows_its_options(name):
+    cls = controllers.controller_class(name)
+    parameters = inspect.signature(cls).parameters
+    assert list(parameters) == [*cls.OPTIONS, "name"]
+    assert all(parameters[k].default is v or parameters[k].default == v
+               for k, v in cls.OPTIONS.items())

@@ -39,6 +39,7 @@ from typing import Any, Mapping
 import gymnasium as gym
 import numpy as np
 
+from plants import checks
 from plants.actions import SafeActions, delta_to_action
 from plants.spec import PlantSpec
 
@@ -276,11 +277,7 @@ class PPOController(BaseController):
     def __init__(self, **options):
         super().__init__(**options)
         for key in ("train_timesteps", "n_steps", "batch_size", "n_epochs"):
-            value = getattr(self, key)
-            if int(value) != value or value < 1:
-                raise ValueError(f"controller {self.name!r}: {key} must be a positive integer, "
-                                 f"got {value!r}")
-            setattr(self, key, int(value))
+            setattr(self, key, checks.count(getattr(self, key), f"controller {self.name!r}: {key}"))
         if not (isinstance(self.train_days, (int, float)) and self.train_days > 0):
             raise ValueError(f"controller {self.name!r}: train_days must be positive, "
                              f"got {self.train_days!r}")

@@ -23,7 +23,7 @@ PACKAGES = ("plants", "controllers", "toolkit")
 #: What each package may import of the others: a module name and everything below it.
 ALLOWED = {
     "plants": (),
-    "controllers": ("plants.spec", "plants.actions", "plants.reward"),
+    "controllers": ("plants.spec", "plants.actions", "plants.reward", "plants.checks"),
     "toolkit": ("plants", "controllers"),
 }
 

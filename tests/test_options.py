@@ -57,3 +57,24 @@ def test_a_controllers_signature_shows_its_options(name):
     assert list(parameters) == [*cls.OPTIONS, "name"]
     assert all(parameters[k].default is v or parameters[k].default == v
                for k, v in cls.OPTIONS.items())
+
+
+@pytest.mark.parametrize("value", [True, "3", None, float("nan"), float("inf"), 2.5, 0, -1])
+def test_a_count_must_be_a_positive_integer(value):
+    from plants import checks
+    with pytest.raises(ValueError, match="horizon must be a positive integer"):
+        checks.count(value, "horizon")
+
+
+def test_counts_and_numbers_come_back_in_plain_types():
+    import numpy as np
+
+    from plants import checks
+    assert checks.count(7.0, "days") == 7 and type(checks.count(np.int64(3), "n")) is int
+    assert checks.count(0, "epochs", minimum=0) == 0
+    assert checks.number(np.float32(0.5), "kappa") == 0.5
+    for bad in (True, "1", float("nan"), -0.1):
+        with pytest.raises(ValueError, match="kappa must be a non-negative number"):
+            checks.number(bad, "kappa")
+    with pytest.raises(ValueError, match="tol must be a positive number"):
+        checks.number(0.0, "tol", strict=True)

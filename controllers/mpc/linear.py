@@ -81,6 +81,7 @@ import warnings
 
 import numpy as np
 
+from plants import checks
 from plants.actions import feasible_interval
 
 from ..base import BaseController, weight_matrix
@@ -203,10 +204,7 @@ class LinearMPCController(BaseController):
     def __init__(self, **options):
         super().__init__(**options)
         source = check_source(self.model_source, self.name)
-        if int(self.horizon) != self.horizon or self.horizon < 1:
-            raise ValueError(f"controller {self.name!r}: horizon must be a positive integer, "
-                             f"got {self.horizon!r}")
-        self.horizon = int(self.horizon)
+        self.horizon = checks.count(self.horizon, f"controller {self.name!r}: horizon")
         self._check_weights()
         self.forecast_steps = self.horizon
         # Only the linearisation needs the plant's equations (EnergyPlus has none); "auto"

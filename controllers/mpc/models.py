@@ -25,6 +25,8 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
+from plants import checks
+
 from ..estimators import augment_with_loads, build_estimator, default_loads, typical_scale
 from ..linearize import controllability, linearize, resolve_operating_point, sensor_outputs
 from .arx import ARXModel, arx_from_trajectory, check_orders
@@ -316,13 +318,9 @@ class ARXSource:
         if self.warmup not in ("safe-exploration", "dither"):
             raise ValueError(f"ARXSource: warmup must be 'safe-exploration' or 'dither', got "
                              f"{self.warmup!r}")
-        steps = self.warmup_steps
-        if steps is not None and (int(steps) != steps or steps < 1):
-            raise ValueError(f"ARXSource: warmup_steps must be a positive integer, got "
-                             f"{steps!r}")
-        v = self.excitation
-        if not (np.isscalar(v) and np.isfinite(v) and v >= 0):
-            raise ValueError(f"ARXSource: excitation must be a non-negative number, got {v!r}")
+        if self.warmup_steps is not None:
+            checks.count(self.warmup_steps, "ARXSource: warmup_steps")
+        checks.number(self.excitation, "ARXSource: excitation")
 
     def build(self, spec, model, *, owner, outputs=()) -> ARXPredictor:
         """The ARX model of ``outputs`` (or of ``self.outputs``); not ready until identified

@@ -116,6 +116,7 @@ import time
 import casadi as ca
 import numpy as np
 
+from plants import checks
 from plants.actions import feasible_interval
 
 from ..base import BaseController
@@ -297,34 +298,26 @@ class NonlinearMPCController(BaseController):
     # ----------------------------------------------------------------------- options
     def _check_options(self):
         name = self.name
-        if self.horizon is not None and (int(self.horizon) != self.horizon or self.horizon < 1):
-            raise ValueError(f"controller {name!r}: horizon must be a positive integer, "
-                             f"got {self.horizon!r}")
+        if self.horizon is not None:
+            checks.count(self.horizon, f"controller {name!r}: horizon")
         if self.scheme not in ("auto", "rk4", "collocation"):
             raise ValueError(f"controller {name!r}: scheme must be 'auto', 'rk4' or "
                              f"'collocation', got {self.scheme!r}")
-        if self.substeps is not None and (int(self.substeps) != self.substeps
-                                          or self.substeps < 1):
-            raise ValueError(f"controller {name!r}: substeps must be a positive integer, "
-                             f"got {self.substeps!r}")
+        if self.substeps is not None:
+            checks.count(self.substeps, f"controller {name!r}: substeps")
         if int(self.degree) != self.degree or not 1 <= self.degree <= 9:
             raise ValueError(f"controller {name!r}: degree must be an integer 1 to 9, "
                              f"got {self.degree!r}")
         for key in ("comfort_weight", "comfort_quadratic", "move_weight", "comfort_margin",
                     "demand_slack_weight"):
-            value = getattr(self, key)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"controller {name!r}: {key} must be a non-negative number, "
-                                 f"got {value!r}")
+            checks.number(getattr(self, key), f"controller {name!r}: {key}")
         if self.state_source not in ("model", "observer", "kalman"):
             raise ValueError(f"controller {name!r}: state_source must be 'model', 'observer' "
                              f"or 'kalman', got {self.state_source!r}")
         if self.estimator_options and self.state_source == "model":
             raise ValueError(f"controller {name!r}: estimator_options need state_source "
                              "'observer' or 'kalman'")
-        if int(self.max_iter) != self.max_iter or self.max_iter < 0:
-            raise ValueError(f"controller {name!r}: max_iter must be a non-negative integer, "
-                             f"got {self.max_iter!r}")
+        checks.count(self.max_iter, f"controller {name!r}: max_iter", minimum=0)
         if not (isinstance(self.tol, (int, float)) and self.tol > 0):
             raise ValueError(f"controller {name!r}: tol must be positive, got {self.tol!r}")
         if self.ipopt_options is not None and not isinstance(self.ipopt_options, dict):

@@ -30,6 +30,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from plants import checks
+
 #: ``DynamicsModel.rollout`` methods: exact full-window recomputation, its exact incremental
 #: equivalent, and the cheaper stateful approximation (see :meth:`DynamicsModel.rollout`).
 ROLLOUT_METHODS = ("incremental", "full", "stateful")
@@ -175,11 +177,9 @@ class WindowDataset:
     """
 
     def __init__(self, segments, window: int, segment_steps: int | None = None):
-        if int(window) != window or window < 1:
-            raise ValueError(f"window must be a positive integer, got {window!r}")
-        if segment_steps is not None and (int(segment_steps) != segment_steps
-                                          or segment_steps < 1):
-            raise ValueError(f"segment_steps must be a positive integer, got {segment_steps!r}")
+        checks.count(window, "window")
+        if segment_steps is not None:
+            checks.count(segment_steps, "segment_steps")
         self.window = W = int(window)
         inputs, targets, all_s, all_a, all_d = [], [], [], [], []
         n_state = n_act = None
@@ -688,10 +688,8 @@ def train(model: DynamicsModel, data: WindowDataset, epochs: int, batch: int = 1
     -------
     TrainReport
     """
-    if int(epochs) != epochs or epochs < 0:
-        raise ValueError(f"epochs must be a non-negative integer, got {epochs!r}")
-    if int(batch) != batch or batch < 1:
-        raise ValueError(f"batch must be a positive integer, got {batch!r}")
+    checks.count(epochs, "epochs", minimum=0)
+    checks.count(batch, "batch")
     if not 0.0 < split <= 1.0:
         raise ValueError(f"split must be in (0, 1], got {split!r}")
     if len(data) < 2:

@@ -23,6 +23,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from plants import checks
+
 from .dynamics import DynamicsModel, Normalizer, TrainReport, WindowDataset, resolve_device, train
 
 __all__ = ["DynamicsEnsemble", "combine_reports"]
@@ -66,8 +68,7 @@ class DynamicsEnsemble(nn.Module):
                  dropout: float = 0.1, device: str = "auto", seed: int | None = 0,
                  bootstrap: bool = False, readout: str = "attention"):
         super().__init__()
-        if int(members) != members or members < 1:
-            raise ValueError(f"members must be a positive integer, got {members!r}")
+        checks.count(members, "members")
         self.n_state, self.n_action, self.hidden = int(n_state), int(n_action), int(hidden)
         self.bootstrap = bool(bootstrap)
         self.seed = seed

@@ -45,12 +45,13 @@ from __future__ import annotations
 import os
 import time
 from collections import deque
-from numbers import Integral, Real
+from numbers import Real
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from plants import checks
 from plants.actions import feasible_interval
 from plants.spec import PlantSpec
 
@@ -65,10 +66,7 @@ __all__ = ["MBRLController", "CheckpointError"]
 
 
 def _positive_int(value, what: str, owner: str, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, Integral) or value < minimum:
-        raise ValueError(f"controller {owner!r}: {what} must be an integer >= {minimum}, "
-                         f"got {value!r}")
-    return int(value)
+    return checks.count(value, f"controller {owner!r}: {what}", minimum)
 
 
 def _check_checkpoint_path(value, owner: str) -> None:

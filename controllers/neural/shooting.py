@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from plants import checks
 from plants.actions import delta_scale
 from plants.reward import RewardTerms
 from plants.spec import PlantSpec
@@ -216,28 +217,22 @@ class ShootingMPC:
         ValueError
             Naming the first bad option and its value.
         """
-        if int(horizon) != horizon or horizon < 1:
-            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
-        if int(candidates) != candidates or candidates < 1:
-            raise ValueError(f"candidates must be a positive integer, got {candidates!r}")
+        checks.count(horizon, "horizon")
+        checks.count(candidates, "candidates")
         if not 0.0 < gamma <= 1.0:
             raise ValueError(f"gamma must be in (0, 1], got {gamma!r}")
         if sampler not in SAMPLERS:
             raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
         if pessimism not in PESSIMISM:
             raise ValueError(f"pessimism must be one of {PESSIMISM}, got {pessimism!r}")
-        if isinstance(cem_iterations, bool) or int(cem_iterations) != cem_iterations \
-                or cem_iterations < 1:
-            raise ValueError(f"cem_iterations must be a positive integer, "
-                             f"got {cem_iterations!r}")
+        checks.count(cem_iterations, "cem_iterations")
         if not 0.0 < elite_fraction <= 1.0:
             raise ValueError(f"elite_fraction must be in (0, 1], got {elite_fraction!r}")
         if not (np.isfinite(cem_init_std) and cem_init_std > 0.0):
             raise ValueError(f"cem_init_std must be positive, got {cem_init_std!r}")
         if not (np.isfinite(cem_min_std) and cem_min_std >= 0.0):
             raise ValueError(f"cem_min_std must be non-negative, got {cem_min_std!r}")
-        if not (np.isfinite(kappa) and kappa >= 0.0):
-            raise ValueError(f"kappa must be a non-negative number, got {kappa!r}")
+        checks.number(kappa, "kappa")
         per_round = int(candidates) // int(cem_iterations)
         if sampler == "cem" and per_round < 2:
             raise ValueError(f"sampler 'cem' needs at least 2 candidates per round: "

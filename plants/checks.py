@@ -1,0 +1,57 @@
+"""Checks of option values shared by every package: one wording, one set of rules.
+
+A count is an integer (an integral float such as YAML's ``7.0`` counts; a bool does not,
+though Python calls ``True`` an integer); a number is a finite real (no bool, no string, no
+NaN). Each check returns the value in its plain type and raises ``ValueError`` naming the
+option and its value otherwise.
+"""
+from __future__ import annotations
+
+import math
+from numbers import Real
+
+__all__ = ["count", "number"]
+
+
+def count(value, what: str, minimum: int = 1) -> int:
+    """``value`` as an ``int`` at least ``minimum``.
+
+    Parameters
+    ----------
+    value :
+        The option's value.
+    what : str
+        How the message names it, e.g. ``"controller 'pid': horizon"``.
+    minimum : int
+        Smallest allowed value (1: a positive integer, 0: a non-negative one).
+    """
+    if (isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value)
+            or int(value) != value or value < minimum):
+        kind = {1: "a positive integer", 0: "a non-negative integer"}.get(
+            minimum, f"an integer >= {minimum}")
+        raise ValueError(f"{what} must be {kind}, got {value!r}")
+    return int(value)
+
+
+def number(value, what: str, minimum: float = 0.0, strict: bool = False) -> float:
+    """``value`` as a finite ``float`` at least ``minimum`` (above it with ``strict``).
+
+    Parameters
+    ----------
+    value :
+        The option's value.
+    what : str
+        How the message names it, e.g. ``"controller 'nonlinear-mpc': comfort_weight"``.
+    minimum : float
+        The bound (0: a non-negative number, or with ``strict`` a positive one).
+    strict : bool
+        Refuse ``minimum`` itself.
+    """
+    if (isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value)
+            or value < minimum or (strict and value == minimum)):
+        if minimum == 0.0:
+            kind = "a positive number" if strict else "a non-negative number"
+        else:
+            kind = f"a number {'>' if strict else '>='} {minimum}"
+        raise ValueError(f"{what} must be {kind}, got {value!r}")
+    return float(value)

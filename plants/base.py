@@ -14,6 +14,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from . import checks
 from .spec import PlantModel, PlantSpec
 
 __all__ = ["PlantEnv", "StatePlant", "reject_unknown_options", "switch_option"]
@@ -67,10 +68,8 @@ class PlantEnv(gym.Env):
 
     def __init__(self, *, days: float, start_day: int, lookahead_steps: int):
         super().__init__()
-        if not np.isfinite(days) or days <= 0:
-            raise ValueError(f"days must be a positive number, got {days!r}")
-        if int(start_day) != start_day or start_day < 0:
-            raise ValueError(f"start_day must be a non-negative integer, got {start_day!r}")
+        checks.number(days, "days", strict=True)
+        checks.count(start_day, "start_day", minimum=0)
         spec = self.plant_spec
         self.steps_per_day = int(round(86400.0 / spec.control_interval))
         self.n_steps = int(round(days * self.steps_per_day))

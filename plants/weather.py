@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import checks
+
 __all__ = ["CITIES", "FIELDS", "Weather", "load", "humidity_ratio", "saturation_pressure"]
 
 #: Short city name -> file name of the bundled TMY3 weather file (stored as ``<name>.gz``
@@ -278,11 +280,7 @@ class Weather:
         start_day = _as_count("start_day", start_day)
         n_steps = _as_count("n_steps", n_steps)
         lookahead_steps = _as_count("lookahead_steps", lookahead_steps)
-        if (isinstance(interval_s, bool) or not isinstance(interval_s, numbers.Real)
-                or not math.isfinite(interval_s) or interval_s <= 0):
-            raise ValueError(f"interval_s must be a positive number of seconds, "
-                             f"got {interval_s!r}")
-        interval_s = float(interval_s)
+        interval_s = checks.number(interval_s, "interval_s (s)", strict=True)
         n = values.size
         end_s = start_day * 86400.0 + n_steps * interval_s
         if not isinstance(repeat, (bool, np.bool_)):
@@ -305,9 +303,9 @@ class Weather:
 
 
 def _as_count(name, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
+    if not isinstance(value, numbers.Integral):     # counts of steps: no integral floats here
         raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
-    return int(value)
+    return checks.count(value, name, minimum=0)
 
 
 # --------------------------------------------------------------------------- loading

@@ -20,6 +20,7 @@ from tqdm import tqdm   # the text bar: works in terminals and notebooks, no wid
 
 import controllers as controller_registry
 import plants
+from plants import checks
 from plants.spec import PlantSpec
 
 from . import metrics
@@ -366,8 +367,8 @@ def compare(plant="datacenter", controllers=("rule-based", "pid"),
     -------
     Results
     """
-    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
-        raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
+    if jobs is not None:
+        jobs = checks.count(jobs, "jobs")
     tasks = build_tasks(plant, controllers, scenarios)
     steps = [_steps_of(t.plant, t.scenario) for t in tasks]
     in_steps = all(n is not None for n in steps)

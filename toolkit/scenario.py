@@ -1,10 +1,10 @@
 """What a rollout is run on: weather, period and the seed of every random draw."""
 from __future__ import annotations
 
-import numpy as np
-
 from dataclasses import dataclass, field
 from typing import Any, Mapping
+
+from plants import checks
 
 __all__ = ["Scenario"]
 
@@ -50,15 +50,10 @@ class Scenario:
             raise ValueError("a Scenario takes city or weather, not both")
         if not (isinstance(self.days, (int, float)) and self.days > 0):
             raise ValueError(f"Scenario.days must be positive, got {self.days!r}")
-        if int(self.start_day) != self.start_day or self.start_day < 0:
-            raise ValueError(f"Scenario.start_day must be a non-negative integer, "
-                             f"got {self.start_day!r}")
+        checks.count(self.start_day, "Scenario.start_day", minimum=0)
         if not (isinstance(self.train_days, (int, float)) and self.train_days >= 0):
             raise ValueError(f"Scenario.train_days must be >= 0, got {self.train_days!r}")
-        if (isinstance(self.seed, bool) or not isinstance(self.seed, (int, float, np.integer))
-                or int(self.seed) != self.seed or self.seed < 0):
-            raise ValueError(f"Scenario.seed must be a non-negative integer, got {self.seed!r}")
-        object.__setattr__(self, "seed", int(self.seed))
+        object.__setattr__(self, "seed", checks.count(self.seed, "Scenario.seed", minimum=0))
         for key in ("city", "weather", "days", "start_day"):
             if key in self.plant_options:
                 raise ValueError(f"set {key!r} on the Scenario itself, not in plant_options")

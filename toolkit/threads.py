@@ -20,6 +20,8 @@ from __future__ import annotations
 import contextlib
 from typing import Iterator
 
+from plants import checks
+
 __all__ = ["torch_threads"]
 
 
@@ -43,8 +45,7 @@ def torch_threads(n: int | None) -> Iterator[None]:
     if n is None:
         yield
         return
-    if isinstance(n, bool) or int(n) != n or n < 1:
-        raise ValueError(f"a thread count must be a positive integer, got {n!r}")
+    n = checks.count(n, "a thread count")
     import torch
     previous = torch.get_num_threads()
     torch.set_num_threads(int(n))

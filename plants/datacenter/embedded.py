@@ -30,6 +30,7 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 
+from .. import checks
 from ..base import StatePlant, reject_unknown_options
 from ..spec import PlantModel
 from .ite import ite_curve
@@ -312,8 +313,7 @@ class DataCenterPlant(StatePlant):
             zone (at most 0.9 of a fan's maximum, so that the flow stays an input) and the
             supply set point that holds 23.5 °C. A flow above a fan's maximum is capped.
         """
-        if not np.isfinite(mismatch) or mismatch < 0:
-            raise ValueError(f"mismatch must be a non-negative number, got {mismatch}")
+        checks.number(mismatch, "mismatch")
         p = self.params
         if mismatch > 0:
             p = p.perturbed(mismatch, np.random.default_rng(seed))

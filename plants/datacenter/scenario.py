@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import weather as weather_data
+from .. import checks
 from ..reward import RewardTerms
 from ..spec import AdditiveLoad, PIDGains, PlantSpec
 from .physics import cpu_loading_schedule
@@ -117,9 +118,7 @@ class Calendar:
 
     def date(self, day: int) -> tuple[int, int, int]:
         """``(year, month, day_of_month)`` of episode day ``day`` (0 = 1 January of year 0)."""
-        if int(day) != day or day < 0:
-            raise ValueError(f"day must be a non-negative integer, got {day!r}")
-        n_year, day_of_year = divmod(int(day), 365)
+        n_year, day_of_year = divmod(checks.count(day, "day", minimum=0), 365)
         month = 0
         while day_of_year >= _MONTH_DAYS[month]:
             day_of_year -= _MONTH_DAYS[month]
@@ -176,9 +175,7 @@ class DataCenterScenario:
         if city is None and weather is None:
             city = "SF"
         self.weather = weather_data.load(city=city, weather=weather)
-        self.load_noise = float(load_noise)
-        if not np.isfinite(self.load_noise) or self.load_noise < 0:
-            raise ValueError(f"load_noise must be a non-negative number, got {load_noise!r}")
+        self.load_noise = checks.number(load_noise, "load_noise")
         if not isinstance(repeat_weather, (bool, np.bool_)):
             raise ValueError(f"repeat_weather must be True or False, got {repeat_weather!r}")
         self.repeat_weather = bool(repeat_weather)

@@ -13,6 +13,7 @@ from typing import Any, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
+from plants import checks
 from plants.spec import PlantModel, PlantSpec, Transition
 
 __all__ = ["Controller", "BaseController", "weight_matrix", "set_plant_maker", "make_plant"]
@@ -121,17 +122,14 @@ class BaseController:
                                      default=cls.name)])
 
     def __init__(self, **options):
-        unknown = sorted(set(options) - set(self.OPTIONS) - {"name"})
-        if unknown:
-            raise TypeError(f"controller {self.name!r} got unknown option(s) {unknown}; "
-                            f"valid options are {sorted(self.OPTIONS)}")
+        checks.reject_unknown_options(f"controller {self.name!r}", options,
+                                      [*self.OPTIONS, "name"])
         for key, default in self.OPTIONS.items():
             value = options.get(key, default)
             # A switch is a switch: "no" or 0 must not silently mean True or False.
-            if isinstance(default, bool) and not isinstance(value, (bool, np.bool_)):
-                raise TypeError(f"controller {self.name!r}: option {key!r} must be True or "
-                                f"False, got {value!r}")
-            setattr(self, key, bool(value) if isinstance(default, bool) else value)
+            if isinstance(default, bool):
+                value = checks.switch(value, f"controller {self.name!r}: option {key!r}")
+            setattr(self, key, value)
         if "name" in options:
             self.name = str(options["name"])
         self.options = dict(options)

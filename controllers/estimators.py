@@ -53,6 +53,7 @@ import scipy.linalg
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 
 import control
+from plants import checks
 from plants.spec import PlantModel
 
 from .linearize import (continuous_jacobians, jacobian_function, linearize, observability,
@@ -217,10 +218,7 @@ class _Estimator:
     OPTIONS: dict = {}
 
     def __init__(self, **options):
-        unknown = sorted(set(options) - set(self.OPTIONS))
-        if unknown:
-            raise TypeError(f"{self.kind} got unknown option(s) {unknown}; valid options are "
-                            f"{sorted(self.OPTIONS)}")
+        checks.reject_unknown_options(self.kind, options, self.OPTIONS)
         for key, default in self.OPTIONS.items():
             setattr(self, key, options.get(key, default))
         self.z = None

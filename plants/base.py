@@ -20,21 +20,13 @@ from .spec import PlantModel, PlantSpec
 __all__ = ["PlantEnv", "StatePlant", "reject_unknown_options", "switch_option"]
 
 
-def reject_unknown_options(kind: str, options: dict, allowed) -> None:
-    """Raise ``TypeError`` naming every keyword in ``options`` that is not in ``allowed``."""
-    unknown = sorted(set(options) - set(allowed))
-    if unknown:
-        raise TypeError(f"{kind} got unknown option(s) {unknown}; "
-                        f"valid options are {sorted(allowed)}")
+reject_unknown_options = checks.reject_unknown_options
 
 
 def switch_option(kind: str, options: dict, name: str, default: bool = False) -> bool:
     """The boolean option ``name`` of ``options``; anything but True or False is an error
     (``"no"`` would otherwise count as true)."""
-    value = options.get(name, default)
-    if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{kind}: {name} must be True or False, got {value!r}")
-    return bool(value)
+    return checks.switch(options.get(name, default), f"{kind}: {name}")
 
 
 class PlantEnv(gym.Env):

@@ -2,15 +2,18 @@
 
 A count is an integer (an integral float such as YAML's ``7.0`` counts; a bool does not,
 though Python calls ``True`` an integer); a number is a finite real (no bool, no string, no
-NaN). Each check returns the value in its plain type and raises ``ValueError`` naming the
-option and its value otherwise.
+NaN); a switch is True or False (``"no"`` or 0 would otherwise count as a truth value). Each
+check returns the value in its plain type and raises ``ValueError`` naming the option and its
+value otherwise. An unknown keyword is a ``TypeError``, as Python makes it for any call.
 """
 from __future__ import annotations
 
 import math
 from numbers import Real
 
-__all__ = ["count", "number"]
+import numpy as np
+
+__all__ = ["count", "number", "switch", "reject_unknown_options"]
 
 
 def count(value, what: str, minimum: int = 1) -> int:
@@ -55,3 +58,36 @@ def number(value, what: str, minimum: float = 0.0, strict: bool = False) -> floa
             kind = f"a number {'>' if strict else '>='} {minimum}"
         raise ValueError(f"{what} must be {kind}, got {value!r}")
     return float(value)
+
+
+def switch(value, what: str) -> bool:
+    """``value`` as a ``bool``; anything but True or False (numpy's included) is refused.
+
+    Parameters
+    ----------
+    value :
+        The option's value.
+    what : str
+        How the message names it, e.g. ``"datacenter-eplus: keep_output"``.
+    """
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{what} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def reject_unknown_options(kind: str, options, allowed) -> None:
+    """Raise ``TypeError`` naming every keyword in ``options`` that is not in ``allowed``.
+
+    Parameters
+    ----------
+    kind : str
+        What was called, e.g. ``"controller 'pid'"`` or ``"datacenter-eplus"``.
+    options : mapping
+        The keywords given.
+    allowed : iterable of str
+        The keywords it takes.
+    """
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise TypeError(f"{kind} got unknown option(s) {unknown}; "
+                        f"valid options are {sorted(allowed)}")

@@ -283,8 +283,7 @@ class Weather:
         interval_s = checks.number(interval_s, "interval_s (s)", strict=True)
         n = values.size
         end_s = start_day * 86400.0 + n_steps * interval_s
-        if not isinstance(repeat, (bool, np.bool_)):
-            raise ValueError(f"repeat must be True or False, got {repeat!r}")
+        repeat = checks.switch(repeat, "repeat")
         if end_s > n * 3600.0 + 1e-6 and not repeat:
             raise ValueError(
                 f"the scenario (start day {start_day}, {n_steps * interval_s / 86400:g} days) "

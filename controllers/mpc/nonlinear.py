@@ -322,9 +322,6 @@ class NonlinearMPCController(BaseController):
             raise ValueError(f"controller {name!r}: tol must be positive, got {self.tol!r}")
         if self.ipopt_options is not None and not isinstance(self.ipopt_options, dict):
             raise TypeError(f"controller {name!r}: ipopt_options must be a dict")
-        if not isinstance(self.cover_flow_demand, (bool, np.bool_)):
-            raise TypeError(f"controller {name!r}: cover_flow_demand must be True or False, "
-                            f"got {self.cover_flow_demand!r}")
 
     # ------------------------------------------------------------------------ design
     def reset(self, spec, model=None, seed=None):

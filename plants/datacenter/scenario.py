@@ -176,9 +176,7 @@ class DataCenterScenario:
             city = "SF"
         self.weather = weather_data.load(city=city, weather=weather)
         self.load_noise = checks.number(load_noise, "load_noise")
-        if not isinstance(repeat_weather, (bool, np.bool_)):
-            raise ValueError(f"repeat_weather must be True or False, got {repeat_weather!r}")
-        self.repeat_weather = bool(repeat_weather)
+        self.repeat_weather = checks.switch(repeat_weather, "repeat_weather")
         self.days = days
         self.start_day = start_day
         self.lookahead_steps = int(lookahead_steps)

@@ -410,6 +410,7 @@ class SingleZonePlant(StatePlant):
         pid_gains=PIDGains(kp=1.5, ki=0.05, kd=0.0),
         # The zone's sensible and moisture loads: no sensor reads them (To, Wo are weather).
         unmeasured_disturbances=("Qo", "Mo"),
+        disturbance_names=_DIST_NAMES,
         planning_horizon_steps=30,      # 30 min of 1-min steps: twice the zone time constant
     )
 

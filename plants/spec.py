@@ -233,6 +233,10 @@ class PlantSpec:
         not measure: estimators and identification treat them as unknown loads, not as
         inputs read from ``info["disturbance"]``. Default: none (every disturbance is
         measured or forecast).
+    disturbance_names : tuple of str
+        The entries of ``info["disturbance"]``, in order, so that a controller without the
+        plant's model can tell the measured ones from ``unmeasured_disturbances``. Default:
+        not declared (empty).
     additive_loads : tuple of AdditiveLoad
         Further unmeasured loads that estimators add as states (see
         :class:`AdditiveLoad`). Default: none. A plant that declares neither these nor
@@ -277,6 +281,7 @@ class PlantSpec:
     baseline_action: tuple = ()
     pid_gains: PIDGains = PIDGains()
     unmeasured_disturbances: tuple = ()
+    disturbance_names: tuple = ()
     additive_loads: tuple = ()
     planning_horizon_steps: int = 24
     observation_offset: tuple = ()
@@ -362,6 +367,12 @@ class PlantSpec:
         object.__setattr__(self, "pid_gains", replace(gains, fixed=fixed))
         object.__setattr__(self, "unmeasured_disturbances",
                            tuple(str(n) for n in self.unmeasured_disturbances))
+        names = tuple(str(n) for n in self.disturbance_names)
+        object.__setattr__(self, "disturbance_names", names)
+        strangers = [n for n in self.unmeasured_disturbances if names and n not in names]
+        if strangers:
+            raise ValueError(f"unmeasured_disturbances {strangers} are not among the "
+                             f"disturbance_names {list(names)}")
         loads = tuple(self.additive_loads)
         for load in loads:
             if not isinstance(load, AdditiveLoad):

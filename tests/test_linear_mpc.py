@@ -398,3 +398,15 @@ def test_datacenter_comfort_and_power_against_pid():
     assert 0.6 * power_pid < power_mpc < power_pid
     temps = mpc.trajectory[["T_west", "T_east"]].iloc[8:]
     assert np.all(np.abs(temps.mean() - 23.5) < 0.2)
+
+
+def test_online_arx_leaves_out_the_disturbances_a_building_does_not_measure():
+    # The single zone's Qo and Mo (sensible and moisture loads) have no sensor; the offline
+    # fit leaves them out, and so must the online one.
+    spec = plants.make("single-zone").plant_spec
+    ctrl = LinearMPCController(model_source=ARXSource(warmup_steps=60))
+    _rollout("single-zone", ctrl, 0.1)
+    fitted = ctrl._identification.arx
+    measured = [i for i, n in enumerate(spec.disturbance_names)
+                if n not in spec.unmeasured_disturbances]
+    assert list(fitted.disturbance_index) == measured == [2, 3]

@@ -51,6 +51,13 @@ class OnlineIdentification:
 
     def __init__(self, options, outputs, spec, rng, seed):
         self.options, self.outputs, self.spec, self.rng = options, tuple(outputs), spec, rng
+        # The disturbances the fit may read: the options', else those a real building
+        # measures (a sensorless load such as the single zone's Qo/Mo is left out, as the
+        # offline fit does); None: every entry.
+        self.disturbances = options.disturbances
+        if self.disturbances is None and spec.unmeasured_disturbances and spec.disturbance_names:
+            self.disturbances = tuple(i for i, n in enumerate(spec.disturbance_names)
+                                      if n not in spec.unmeasured_disturbances)
         self.data = {"y": [], "u": [], "d": []}
         self.arx = self.history = None
         self._dither = np.zeros(spec.n_act)
@@ -72,7 +79,7 @@ class OnlineIdentification:
         if opts.warmup_steps is not None:
             return int(opts.warmup_steps)
         na, nb, nl = opts.orders
-        nd = nd if opts.disturbances is None else len(opts.disturbances)
+        nd = nd if self.disturbances is None else len(self.disturbances)
         return 20 * (len(self.outputs) * na + self.spec.n_act * nb + nd * nl + 1)
 
     def record(self, obs, u_prev, d_prev, nd: int) -> bool:
@@ -93,12 +100,12 @@ class OnlineIdentification:
         # which otherwise biases the fit (TVR 0.14 against 0.045 on the official building).
         first = len(data["y"]) // 2
         y, u, dist = (np.asarray(data[k])[first:] for k in ("y", "u", "d"))
-        if opts.disturbances is not None:
-            dist = dist[:, list(opts.disturbances)]
+        if self.disturbances is not None:
+            dist = dist[:, list(self.disturbances)]
         na, nb, nl = opts.orders
         self.arx = fit_arx(y[:, idx], u, dist if nl else None, na, nb, nl,
                            output_names=self.outputs, input_names=spec.action_names,
-                           disturbance_index=opts.disturbances)
+                           disturbance_index=self.disturbances)
         # The last row is pushed by the model's regular update of this step.
         self.history = (y[:-1, idx], u[:-1], np.asarray(data["d"])[first:-1])
         return True

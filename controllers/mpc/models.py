@@ -279,7 +279,9 @@ class ARXSource:
         Modelled observations; default the comfort outputs (of the controller's
         ``comfort_band`` when given), the tracked ones and the power observations.
     disturbances : sequence of int, optional
-        Online identification only: entries of the disturbance vector to use (default all).
+        Online identification only: entries of the disturbance vector to use; default
+        those not in the plant's ``spec.unmeasured_disturbances`` (all where it declares
+        none or no ``spec.disturbance_names``).
     warmup_steps : int, optional
         Online identification: steps of excitation before the fit, which uses the second
         half of them (the first lets the plant settle); default twenty times the number of

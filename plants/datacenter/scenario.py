@@ -22,6 +22,11 @@ from .physics import cpu_loading_schedule
 __all__ = ["DATACENTER_SPEC", "ZONE_NAMES", "DISTURBANCE_NAMES", "DISTURBANCE_UNITS", "DataCenterScenario",
            "Calendar", "SCENARIO_OPTIONS"]
 
+#: The entries of ``info["disturbance"]``: outdoor dry-bulb and dew point, each zone's CPU
+#: loading.
+DISTURBANCE_NAMES = ("T_out", "T_dew", "L_west", "L_east")
+DISTURBANCE_UNITS = ("degC", "degC", "-", "-")
+
 DATACENTER_SPEC = PlantSpec(
     name="datacenter",
     control_interval=900.0,
@@ -72,13 +77,11 @@ DATACENTER_SPEC = PlantSpec(
     # inputs do not reach it.
     input_effects={"T_west": {"TS_west": 1, "F_west": -1},
                    "T_east": {"TS_east": 1, "F_east": -1}},
+    disturbance_names=DISTURBANCE_NAMES,
 )
 
 #: Zone names in the order of the spec's per-zone entries.
 ZONE_NAMES = ("west", "east")
-
-DISTURBANCE_NAMES = ("T_out", "T_dew", "L_west", "L_east")
-DISTURBANCE_UNITS = ("degC", "degC", "-", "-")
 
 #: Options of :class:`DataCenterScenario`, accepted by both simulators.
 SCENARIO_OPTIONS = ("city", "weather", "days", "start_day", "load_noise", "repeat_weather")

@@ -14,6 +14,7 @@ is why every rollout gets a fresh one rather than a reused worker.
 from __future__ import annotations
 
 import multiprocessing
+import time
 import traceback
 from multiprocessing.connection import wait
 from typing import Any, Callable
@@ -41,7 +42,6 @@ class _Ticker:
         self.last = 0.0
 
     def __call__(self, steps: int) -> None:
-        import time
         self.pending += steps
         now = time.monotonic()
         if now - self.last >= _TICK_EVERY_S:

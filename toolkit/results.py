@@ -12,6 +12,9 @@ import plants
 from plants.spec import PlantSpec
 from plants.spec_json import spec_from_json, spec_to_json
 
+from .metrics import add_regret, kpi_units
+from .trajectory import trajectory_units
+
 __all__ = ["Results"]
 
 ID_COLUMNS = ["plant", "scenario", "controller"]
@@ -58,9 +61,6 @@ class Results:
         """``{"kpis": {column: unit}, "trajectories": {column: unit}}`` of every column, from
         the specs; a column that has different units on different plants shows them joined
         by " | "."""
-        from .metrics import kpi_units
-        from .trajectory import trajectory_units
-
         def merged(per_plant):
             out = {}
             for units in per_plant:
@@ -248,7 +248,6 @@ class Results:
             columns (an oracle counts for rows of its own code version); no errors (failed
             rollouts are not stored).
         """
-        from .metrics import add_regret
         from .store import ResultStore, StoreDamaged
 
         if damaged not in ("raise", "skip"):

@@ -333,7 +333,9 @@ class Sweep:
         self.set_aside: dict[str, list] = {}
 
     def __repr__(self) -> str:
-        return (f"Sweep({len(self.tasks)} rollouts, {len(self.pending())} to run, "
+        # Not pending(): a repr must not read and hash every stored trajectory.
+        missing = sum(k not in self.store for k in self.keys)
+        return (f"Sweep({len(self.tasks)} rollouts, {missing} not stored, "
                 f"store {str(self.store.path)!r})")
 
     def pending(self) -> list[str]:

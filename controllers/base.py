@@ -7,14 +7,13 @@ model-based control), ``act`` every step to get an *absolute* action in plant un
 """
 from __future__ import annotations
 
-import inspect
-
 from typing import Any, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-from plants import checks
 from plants.spec import PlantModel, PlantSpec, Transition
+
+from .options import Configurable, option
 
 __all__ = ["Controller", "BaseController", "weight_matrix", "set_plant_maker", "make_plant"]
 
@@ -95,47 +94,34 @@ class Controller(Protocol):
         """Receive the outcome of the last step (learners only)."""
 
 
-class BaseController:
-    """Convenience base: option validation, spec bookkeeping, no-op ``observe``.
+class BaseController(Configurable):
+    """Convenience base: declared options, spec bookkeeping, no-op ``observe``.
 
-    Subclasses declare ``OPTIONS = {name: default}``; ``__init__`` rejects any other keyword,
-    and each option becomes an attribute. They implement :meth:`act` and may extend
-    :meth:`reset` (call ``super().reset(...)`` first).
+    Subclasses declare their options as annotated class attributes
+    (:mod:`controllers.options`); construction rejects any other keyword, runs each option's
+    check and makes each option an attribute. They implement :meth:`act` and may extend
+    :meth:`reset` (call ``super().reset(...)`` first) and ``__post_init__`` (checks across
+    options; call ``super().__post_init__()``).
+
+    Parameters
+    ----------
+    name : str
+        The label this instance reports (default the registry name of its class).
     """
 
-    name = "controller"
-    OPTIONS: dict = {}
+    name: str = option("controller", lambda value, what: str(value))
+    _TRAILING = ("name",)
     forecast_steps = 0
     needs_model = False
 
-    def __init_subclass__(cls, **kwargs):
-        super().__init_subclass__(**kwargs)
-        # ``inspect.signature``, ``help()`` and notebooks' completion show the declared
-        # options, not ``(**options)``, for a class that takes its options through this
-        # ``__init__`` (one whose own ``__init__`` takes only ``**options``).
-        init = inspect.signature(cls.__init__).parameters.values()
-        if [p.kind for p in init][1:] == [inspect.Parameter.VAR_KEYWORD]:
-            cls.__signature__ = inspect.Signature(
-                [inspect.Parameter(key, inspect.Parameter.KEYWORD_ONLY, default=default)
-                 for key, default in cls.OPTIONS.items()]
-                + [inspect.Parameter("name", inspect.Parameter.KEYWORD_ONLY,
-                                     default=cls.name)])
-
     def __init__(self, **options):
-        checks.reject_unknown_options(f"controller {self.name!r}", options,
-                                      [*self.OPTIONS, "name"])
-        for key, default in self.OPTIONS.items():
-            value = options.get(key, default)
-            # A switch is a switch: "no" or 0 must not silently mean True or False.
-            if isinstance(default, bool):
-                value = checks.switch(value, f"controller {self.name!r}: option {key!r}")
-            setattr(self, key, value)
-        if "name" in options:
-            self.name = str(options["name"])
-        self.options = dict(options)
         self.spec: PlantSpec | None = None
         self.model: PlantModel | None = None
         self.train_env_steps = 0
+        super().__init__(**options)
+
+    def _owner(self, options: dict) -> str:
+        return f"controller {options.get('name', type(self).name)!r}"
 
     def reset(self, spec: PlantSpec, model: PlantModel | None = None,
               seed: int | None = None) -> None:

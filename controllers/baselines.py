@@ -11,12 +11,15 @@ the plant's ``spec.baseline_action`` (data center: 16 °C and 7 kg/s per zone). 
 """
 from __future__ import annotations
 
-
 import numpy as np
+from numpy.typing import ArrayLike
+
+from plants import checks
 
 from plants.actions import delta_scale, delta_to_action
 
 from .base import BaseController
+from .options import option
 
 __all__ = ["ConstantController", "RuleBasedController", "RandomController"]
 
@@ -32,7 +35,7 @@ class ConstantController(BaseController):
     """
 
     name = "constant"
-    OPTIONS = {"action": None}
+    action: ArrayLike | None = None
 
     def reset(self, spec, model=None, seed=None):
         super().reset(spec, model, seed)
@@ -58,7 +61,7 @@ class RuleBasedController(ConstantController):
     """
 
     name = "rule-based"
-    OPTIONS = {"action": None, "building": True}
+    building: bool = True
 
     @property
     def defers_to_building(self) -> bool:
@@ -90,16 +93,8 @@ class RandomController(BaseController):
     """
 
     name = "random"
-    OPTIONS = {"hold": 1, "scale": 1.0}
-
-    def __init__(self, **options):
-        super().__init__(**options)
-        if isinstance(self.hold, bool) or int(self.hold) != self.hold or self.hold < 1:
-            raise ValueError(f"controller {self.name!r}: hold must be an integer >= 1, "
-                             f"got {self.hold!r}")
-        if not 0.0 < float(self.scale) <= 1.0:
-            raise ValueError(f"controller {self.name!r}: scale must be in (0, 1], "
-                             f"got {self.scale!r}")
+    hold: int = option(1, checks.count)
+    scale: float = option(1.0, checks.fraction)
 
     def reset(self, spec, model=None, seed=None):
         super().reset(spec, model, seed)

@@ -50,14 +50,15 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 import scipy.linalg
+from numpy.typing import ArrayLike
 from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
 
 import control
-from plants import checks
 from plants.spec import PlantModel
 
 from .linearize import (continuous_jacobians, jacobian_function, linearize, observability,
                         sensor_outputs)
+from .options import Configurable
 
 __all__ = ["LoadModel", "default_loads", "augment_with_loads", "observation_timing",
            "typical_scale", "UNIT_SCALE", "ReducedOrderObserver",
@@ -211,16 +212,15 @@ def augment_with_loads(model: PlantModel, loads: LoadModel) -> PlantModel:
 # -------------------------------------------------------------------- shared machinery
 
 
-class _Estimator:
-    """Option checking, the augmented model, the exact local step and the timing logic."""
+class _Estimator(Configurable):
+    """Declared options, the augmented model, the exact local step and the timing logic."""
 
     kind = "estimator"
-    OPTIONS: dict = {}
 
-    def __init__(self, **options):
-        checks.reject_unknown_options(self.kind, options, self.OPTIONS)
-        for key, default in self.OPTIONS.items():
-            setattr(self, key, options.get(key, default))
+    def _owner(self, options):
+        return self.kind
+
+    def __post_init__(self):
         self.z = None
 
     # ----------------------------------------------------------------- set-up
@@ -396,7 +396,9 @@ class ReducedOrderObserver(_Estimator):
     """
 
     kind = "reduced-order observer"
-    OPTIONS = {"speedup": 4.0, "spread": 0.2, "poles": None}
+    speedup: float = 4.0
+    spread: float = 0.2
+    poles: ArrayLike | None = None
 
     def _design(self):
         lin = self.lin
@@ -474,8 +476,11 @@ class AugmentedKalmanFilter(_Estimator):
     """
 
     kind = "Kalman filter"
-    OPTIONS = {"extended": True, "load_std": None, "state_std": None, "sensor_std": None,
-               "initial_std": None}
+    extended: bool = True
+    load_std: ArrayLike | None = None
+    state_std: ArrayLike | None = None
+    sensor_std: ArrayLike | None = None
+    initial_std: ArrayLike | None = None
 
     def _vector(self, value, default, n, what):
         v = default if value is None else np.broadcast_to(np.asarray(value, float), (n,))

@@ -50,13 +50,16 @@ True
 """
 from __future__ import annotations
 
-from numbers import Real
+from typing import Mapping
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from plants import checks
 from plants.actions import delta_scale, feasible_interval
 
 from .base import BaseController
+from .options import option
 
 __all__ = ["SafeExplorationController", "PHYSICAL_RANGE_C", "A1_ALLOWABLE_C"]
 
@@ -121,28 +124,17 @@ class SafeExplorationController(BaseController):
     """
 
     name = "safe-exploration"
-    OPTIONS = {"envelope": None, "margin": None, "amplitude": 0.5, "step": 1.0, "hold": 1,
-               "signal": "walk", "pid": None, "lookahead_s": 900.0}
+    envelope: tuple | Mapping | None = None
+    margin: float | None = option(None, checks.number, strict=True)
+    amplitude: ArrayLike = 0.5
+    step: float = option(1.0, checks.fraction)
+    hold: int = option(1, checks.count)
+    signal: str = option("walk", checks.one_of(*SIGNALS))
+    pid: dict | None = None
+    lookahead_s: float = option(900.0, checks.number)
 
-    def __init__(self, **options):
-        super().__init__(**options)
-        if isinstance(self.hold, bool) or not isinstance(self.hold, Real) \
-                or int(self.hold) != self.hold or self.hold < 1:
-            raise ValueError(f"controller {self.name!r}: hold must be an integer >= 1, "
-                             f"got {self.hold!r}")
-        self.hold = int(self.hold)
-        if isinstance(self.step, bool) or not isinstance(self.step, Real) \
-                or not 0.0 < float(self.step) <= 1.0:
-            raise ValueError(f"controller {self.name!r}: step must be in (0, 1], "
-                             f"got {self.step!r}")
-        if self.signal not in SIGNALS:
-            raise ValueError(f"controller {self.name!r}: signal must be one of {SIGNALS}, "
-                             f"got {self.signal!r}")
-        if self.margin is not None and (isinstance(self.margin, bool)
-                                        or not isinstance(self.margin, Real)
-                                        or not 0.0 < float(self.margin) < np.inf):
-            raise ValueError(f"controller {self.name!r}: margin must be a positive number "
-                             f"(temperature unit), got {self.margin!r}")
+    def __post_init__(self):
+        super().__post_init__()
         try:
             amp = np.asarray(self.amplitude, dtype=float)
         except (TypeError, ValueError):
@@ -151,10 +143,6 @@ class SafeExplorationController(BaseController):
             raise ValueError(f"controller {self.name!r}: amplitude must be a share of the "
                              f"bound range in [0, 1] (scalar or one per input), got "
                              f"{self.amplitude!r}")
-        if isinstance(self.lookahead_s, bool) or not isinstance(self.lookahead_s, Real) \
-                or not 0.0 <= float(self.lookahead_s) < np.inf:
-            raise ValueError(f"controller {self.name!r}: lookahead_s must be a number >= 0 "
-                             f"(s), got {self.lookahead_s!r}")
         if self.pid is not None and not isinstance(self.pid, dict):
             raise ValueError(f"controller {self.name!r}: pid must be a dict of PID options, "
                              f"got {self.pid!r}")

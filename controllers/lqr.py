@@ -40,15 +40,20 @@ Controllers: ``lqr`` (:class:`LQRController`, on the reduced-order observer by d
 """
 from __future__ import annotations
 
+from typing import ClassVar, Mapping, Sequence
+
 import control
 import numpy as np
+from numpy.typing import ArrayLike
 
+from plants import checks
 from plants.actions import feasible_interval
 
 from .base import BaseController, weight_matrix
 from .estimators import (augment_with_loads, build_estimator, default_loads,
                          observation_timing, typical_scale)
 from .linearize import controllability, linearize, resolve_operating_point, sensor_outputs
+from .options import option
 
 __all__ = ["LQRController", "LQRKalmanController",
            "integral_augmentation", "bryson_weights", "steady_state_target"]
@@ -186,9 +191,16 @@ class LQRController(BaseController):
 
     name = "lqr"
     needs_model = True
-    OPTIONS = {"estimator": "observer", "estimator_options": None, "track": None,
-               "target": None, "operating_point": None, "Q": None, "R": None,
-               "q_integral": None, "max_state": None, "input_fraction": 0.25}
+    estimator: str | None = option("observer", checks.one_of("observer", "kalman", None))
+    estimator_options: dict | None = None
+    track: Sequence[str] | None = None
+    target: Mapping[str, float] | Sequence[float] | None = None
+    operating_point: Mapping | tuple | None = None
+    Q: ArrayLike | None = None
+    R: ArrayLike | None = None
+    q_integral: ArrayLike | None = None
+    max_state: ArrayLike | None = None
+    input_fraction: float = option(0.25, checks.number, strict=True)
 
     # ------------------------------------------------------------------------ design
     def reset(self, spec, model=None, seed=None):
@@ -229,11 +241,7 @@ class LQRController(BaseController):
         # Weights.
         state_scale = (typical_scale(model.state_units) if self.max_state is None
                        else self._vector_option(self.max_state, nx, "max_state"))
-        frac = float(self.input_fraction)
-        if not (frac > 0 and np.isfinite(frac)):
-            raise ValueError(f"controller {name!r}: input_fraction must be positive, "
-                             f"got {self.input_fraction!r}")
-        self._input_scale = frac * (spec.high - spec.low)
+        self._input_scale = self.input_fraction * (spec.high - spec.low)
         nt = len(track)
         slowest = np.max(np.abs(np.linalg.eigvals(self.A)))
         self.dominant_steps = -1.0 / np.log(min(slowest, 1 - 1e-12))   # time constant, steps
@@ -345,8 +353,4 @@ class LQRKalmanController(LQRController):
     """:class:`LQRController` with the extended Kalman filter (``estimator="kalman"``)."""
 
     name = "lqr+kalman"
-    OPTIONS = {k: v for k, v in LQRController.OPTIONS.items() if k != "estimator"}
-
-    def __init__(self, **options):
-        super().__init__(**options)
-        self.estimator = "kalman"
+    estimator: ClassVar[str] = "kalman"     # fixed: not an option of this controller

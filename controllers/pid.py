@@ -16,6 +16,7 @@ limited to the bounds and the rate limit itself, so the safety layer never has t
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from plants.actions import feasible_interval
 
@@ -40,7 +41,11 @@ class PIDController(BaseController):
     """
 
     name = "pid"
-    OPTIONS = {"kp": None, "ki": None, "kd": None, "target": None, "fixed_action": None}
+    kp: ArrayLike | None = None
+    ki: ArrayLike | None = None
+    kd: ArrayLike | None = None
+    target: ArrayLike | None = None
+    fixed_action: ArrayLike | None = None
 
     def reset(self, spec, model=None, seed=None):
         super().reset(spec, model, seed)

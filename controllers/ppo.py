@@ -34,7 +34,7 @@ import io
 import inspect
 import warnings
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -44,6 +44,7 @@ from plants.actions import SafeActions, delta_to_action
 from plants.spec import PlantSpec
 
 from .base import BaseController, make_plant
+from .options import option
 
 __all__ = ["PPOController", "DeltaActionEnv", "ObsNormaliser", "PAPER_PPO"]
 
@@ -268,19 +269,32 @@ class PPOController(BaseController):
 
     name = "ppo"
     needs_model = False
-    OPTIONS = dict(train_timesteps=7008 * 100, **PAPER_PPO, policy_kwargs=None,
-                   train_plant=None, train_city="SF", train_days=365.0, train_start_day=0,
-                   seed=0,
-                   device="cpu", policy_path=None, obs_offset=None, obs_scale=None,
-                   cache=True, verbose=0)
+    train_timesteps: int = option(7008 * 100, checks.count)
+    n_steps: int = option(PAPER_PPO["n_steps"], checks.count)
+    batch_size: int = option(PAPER_PPO["batch_size"], checks.count)
+    n_epochs: int = option(PAPER_PPO["n_epochs"], checks.count)
+    learning_rate: float = PAPER_PPO["learning_rate"]
+    gamma: float = PAPER_PPO["gamma"]
+    gae_lambda: float = PAPER_PPO["gae_lambda"]
+    clip_range: float = PAPER_PPO["clip_range"]
+    ent_coef: float = PAPER_PPO["ent_coef"]
+    vf_coef: float = PAPER_PPO["vf_coef"]
+    max_grad_norm: float = PAPER_PPO["max_grad_norm"]
+    policy_kwargs: dict | None = None
+    train_plant: str | None = None
+    train_city: str = "SF"
+    train_days: float = option(365.0, checks.number, strict=True)
+    train_start_day: int = 0
+    seed: int | None = 0
+    device: str = "cpu"
+    policy_path: str | None = None
+    obs_offset: Sequence[float] | None = None
+    obs_scale: Sequence[float] | None = None
+    cache: bool = True
+    verbose: int = 0
 
-    def __init__(self, **options):
-        super().__init__(**options)
-        for key in ("train_timesteps", "n_steps", "batch_size", "n_epochs"):
-            setattr(self, key, checks.count(getattr(self, key), f"controller {self.name!r}: {key}"))
-        if not (isinstance(self.train_days, (int, float)) and self.train_days > 0):
-            raise ValueError(f"controller {self.name!r}: train_days must be positive, "
-                             f"got {self.train_days!r}")
+    def __post_init__(self):
+        super().__post_init__()
         self._model = None          # the SB3 PPO, shared (read-only) between copies
         # trainings made by reset, by configuration: shared by this controller's copies only
         self._trainings: dict = {}

@@ -11,10 +11,13 @@ Each plant is a :class:`gymnasium.Env` whose ``step`` is one control interval, w
 from __future__ import annotations
 
 import importlib
+import inspect
 
+from .checks import reject_unknown_options
 from .spec import PlantModel, PlantSpec, Transition
 
-__all__ = ["names", "make", "PlantSpec", "PlantModel", "Transition"]
+__all__ = ["names", "make", "plant_class", "plant_options", "PlantSpec", "PlantModel",
+           "Transition"]
 
 # name -> "module:class"; a new plant is one module plus one line here.
 _REGISTRY = {
@@ -39,6 +42,13 @@ def plant_class(name: str):
     return getattr(importlib.import_module(module), cls)
 
 
+def plant_options(name: str) -> dict:
+    """``{option: default}`` of plant ``name``: the keyword arguments its class declares
+    (the one declaration that ``inspect.signature``, the CLI and the sweep read)."""
+    parameters = inspect.signature(plant_class(name)).parameters.values()
+    return {p.name: p.default for p in parameters if p.kind is inspect.Parameter.KEYWORD_ONLY}
+
+
 def make(name: str, **options):
     """Build the plant ``name`` with keyword ``options`` (see each plant's docstring).
 
@@ -47,6 +57,7 @@ def make(name: str, **options):
     ValueError
         If ``name`` is not a registered plant.
     TypeError
-        If an option is not understood by that plant.
+        If an option is not understood by that plant (the message lists the valid ones).
     """
+    reject_unknown_options(f"plant {name!r}", options, plant_options(name))
     return plant_class(name)(**options)

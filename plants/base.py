@@ -17,16 +17,7 @@ import numpy as np
 from . import checks
 from .spec import PlantModel, PlantSpec
 
-__all__ = ["PlantEnv", "StatePlant", "reject_unknown_options", "switch_option"]
-
-
-reject_unknown_options = checks.reject_unknown_options
-
-
-def switch_option(kind: str, options: dict, name: str, default: bool = False) -> bool:
-    """The boolean option ``name`` of ``options``; anything but True or False is an error
-    (``"no"`` would otherwise count as true)."""
-    return checks.switch(options.get(name, default), f"{kind}: {name}")
+__all__ = ["PlantEnv", "StatePlant"]
 
 
 class PlantEnv(gym.Env):
@@ -129,7 +120,7 @@ class PlantEnv(gym.Env):
         """
         super().reset(seed=seed)
         options = dict(options or {})
-        reject_unknown_options("reset()", options, ("disturbance", "state"))
+        checks.reject_unknown_options("reset()", options, ("disturbance", "state"))
         self._k = 0
         self._d = self._draw_disturbances(self.np_random)
         if "disturbance" in options:

@@ -13,7 +13,7 @@ from numbers import Real
 
 import numpy as np
 
-__all__ = ["count", "number", "switch", "reject_unknown_options"]
+__all__ = ["count", "number", "fraction", "switch", "one_of", "reject_unknown_options"]
 
 
 def count(value, what: str, minimum: int = 1) -> int:
@@ -58,6 +58,38 @@ def number(value, what: str, minimum: float = 0.0, strict: bool = False) -> floa
             kind = f"a number {'>' if strict else '>='} {minimum}"
         raise ValueError(f"{what} must be {kind}, got {value!r}")
     return float(value)
+
+
+def fraction(value, what: str) -> float:
+    """``value`` as a ``float`` in (0, 1]: a share of something that must not vanish.
+
+    Parameters
+    ----------
+    value :
+        The option's value.
+    what : str
+        How the message names it, e.g. ``"controller 'random': scale"``.
+    """
+    if (isinstance(value, bool) or not isinstance(value, Real)
+            or not 0.0 < float(value) <= 1.0):
+        raise ValueError(f"{what} must be in (0, 1], got {value!r}")
+    return float(value)
+
+
+def one_of(*choices):
+    """A check that ``value`` is one of ``choices`` (compared with ``==``, strings only
+    matching strings), for :func:`controllers.options.option`.
+
+    Parameters
+    ----------
+    *choices
+        The allowed values, listed in the message.
+    """
+    def check(value, what: str):
+        if not any(type(value) is type(c) and value == c for c in choices):
+            raise ValueError(f"{what} must be one of {list(choices)}, got {value!r}")
+        return value
+    return check
 
 
 def switch(value, what: str) -> bool:

@@ -61,7 +61,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .base import StatePlant, reject_unknown_options
+from .base import StatePlant
 from .reward import RewardTerms
 from .spec import PIDGains, PlantModel, PlantSpec
 
@@ -421,12 +421,9 @@ class SingleZonePlant(StatePlant):
     #: [69, 73]) - 1e-5 P`` (see :mod:`plants.reward`).
     _reward = RewardTerms.from_spec(plant_spec)
 
-    _OPTIONS = ("days", "start_day", "city", "weather", "load_profile", "load_noise",
-                "load_step")
-
-    def __init__(self, *, days=1.0, start_day=0, city=None, weather=None, load_profile=0.1,
-                 load_noise=0.02, load_step=None, **unknown):
-        reject_unknown_options("single-zone", unknown, self._OPTIONS)
+    def __init__(self, *, days: float = 1.0, start_day: int = 0, city: str | None = None,
+                 weather=None, load_profile: float = 0.1, load_noise: float = 0.02,
+                 load_step=None):
         self.load_profile = _check_fraction("load_profile", load_profile, upper=1.0)
         self.load_noise = _check_fraction("load_noise", load_noise, upper=np.inf)
         self.load_step = _check_load_step(load_step)

@@ -136,13 +136,11 @@ def test_pid_integral_does_not_wind_up_against_a_bound():
     ctrl = controllers.make("pid", target=10.0)     # unreachable: set point pinned low
     obs, info = env.reset(seed=0)
     ctrl.reset(spec, None, 0)
-    for _ in range(40):
-        a = ctrl.act(obs, info)
-        obs, _, _, _, info = env.step(a)
-    assert np.allclose(a[:2], spec.low[:2])
+    *_, last = toolkit.steps(env, ctrl, obs, info, 40)
+    assert np.allclose(last.requested[:2], spec.low[:2])
     # Integral frozen at saturation: one step with a reachable target un-pins the output.
     ctrl._target[:] = 30.0
-    a = ctrl.act(obs, info)
+    a = ctrl.act(last.next_obs, last.next_info)
     assert np.all(a[:2] > spec.low[:2])
 
 

@@ -62,12 +62,11 @@ def test_falls_back_and_counts_when_the_envelope_cannot_be_held():
     ctrl.reset(env.plant_spec, None, 0)
     pid = controllers.make("pid")
     pid.reset(env.plant_spec, None, 0)
-    for _ in range(96):
-        action = ctrl.act(obs, info)
+    for step in toolkit.steps(env, ctrl, obs, info, 96):
+        action = step.requested
         assert np.all(np.isfinite(action))
         assert np.all((action >= SPEC.low) & (action <= SPEC.high))
-        expected = pid.act(obs, info)
-        obs, _, _, _, info = env.step(action)
+        expected = pid.act(step.obs, step.info)
     assert ctrl.fallback_steps == 96
     np.testing.assert_allclose(action, expected)    # PID alone, no excitation
 
@@ -174,7 +173,9 @@ class SleepyLearner(BaseController):
     """Instant decisions, ``sleep_s`` in every observe() from step ``slow_from`` on."""
 
     name = "sleepy"
-    OPTIONS = {"sleep_s": 0.002, "slow_from": 0, "in_act": False}
+    sleep_s: float = 0.002
+    slow_from: int = 0
+    in_act: bool = False
 
     def reset(self, spec, model=None, seed=None):
         super().reset(spec, model, seed)

@@ -22,7 +22,7 @@ class RaisesAt(BaseController):
     """Holds the nominal action, and raises inside act() at one step."""
 
     name = "raiser"
-    OPTIONS = {"at": 6}
+    at: int = 6
 
     def act(self, obs, info):
         if info["step"] == self.at:
@@ -34,7 +34,7 @@ class DiesOnce(BaseController):
     """Kills its worker process (``os._exit``) the first time it runs; later runs are fine."""
 
     name = "dies-once"
-    OPTIONS = {"marker": ""}
+    marker: str = ""
 
     def act(self, obs, info):
         marker = Path(self.marker)

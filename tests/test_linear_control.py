@@ -13,7 +13,7 @@ from controllers.estimators import (AugmentedKalmanFilter, ReducedOrderObserver,
 from controllers.linearize import (continuous_jacobians, controllability, linearize,
                                    observability, sensor_outputs)
 from controllers.lqr import LQRController, LQRKalmanController, steady_state_target
-from plants.spec import PlantModel, PlantSpec, Transition
+from plants.spec import PlantModel, PlantSpec
 
 LQR_CLASSES = [LQRController, LQRKalmanController]
 PLANTS = ["datacenter", "single-zone"]
@@ -225,25 +225,23 @@ def test_lqr_integral_does_not_wind_up_against_a_bound():
     ctrl = LQRController(target=[10.0, 10.0])            # unreachable: supply pinned low
     obs, info = env.reset(seed=0)
     ctrl.reset(spec, env.model(), 0)
-    for _ in range(40):
-        a = ctrl.act(obs, info)
-        obs, _, _, _, info = env.step(a)
+    *_, last = toolkit.steps(env, ctrl, obs, info, 40)
+    a = last.requested
     assert np.allclose(a[:2], spec.low[:2]) and np.allclose(a[2:], spec.high[2:])
     # Without anti-windup the integral would be 40 steps of a > 10 K error.
     assert np.all(np.abs(ctrl._integral) < 30.0)
     ctrl._target[:] = 23.5
-    for _ in range(3):
-        a = ctrl.act(obs, info)
-        obs, _, _, _, info = env.step(a)
-    assert np.all(a[:2] > spec.low[:2])
+    *_, last = toolkit.steps(env, ctrl, last.next_obs, last.next_info, 3,
+                             previous=last.safe.action)
+    assert np.all(last.requested[:2] > spec.low[:2])
 
 
 def test_lqr_options_are_checked():
     env = plants.make("datacenter", days=0.25)
     with pytest.raises(ValueError, match="does not measure"):
         LQRController(estimator=None).reset(env.plant_spec, env.model(), 0)
-    with pytest.raises(ValueError, match="unknown estimator"):
-        LQRController(estimator="magic").reset(env.plant_spec, env.model(), 0)
+    with pytest.raises(ValueError, match="estimator must be one of"):
+        LQRController(estimator="magic")                # refused when it is made
     with pytest.raises(ValueError, match="4x4"):
         LQRController(Q=np.ones((2, 2))).reset(env.plant_spec, env.model(), 0)
     with pytest.raises(TypeError, match="unknown option"):
@@ -369,14 +367,12 @@ def test_lqr_controllers_follow_the_protocol(cls, plant):
     spec = env.plant_spec
     obs, info = env.reset(seed=0)
     ctrl.reset(spec, model, 0)
-    for _ in range(5):
-        action = np.asarray(ctrl.act(obs, info), dtype=float)
+    for step in toolkit.steps(env, ctrl, obs, info, 5):
+        action = step.requested
         assert action.shape == (spec.n_act,) and np.all(np.isfinite(action))
         assert np.all(action >= spec.low) and np.all(action <= spec.high)
-        assert np.all(np.abs(action - info["previous_action"]) <= spec.max_change + 1e-9)
-        next_obs, reward, term, trunc, next_info = env.step(action)
-        ctrl.observe(Transition(obs, action, reward, next_obs, term, trunc, next_info))
-        obs, info = next_obs, next_info
+        assert np.all(np.abs(action - step.info["previous_action"]) <= spec.max_change + 1e-9)
+        assert not step.safe.intervened             # within the limits: the layer left it
     assert ctrl.train_env_steps == 0
 
 
@@ -388,12 +384,7 @@ def test_lqr_controllers_are_deterministic_for_a_seed(cls, plant):
         ctrl = cls()
         obs, info = env.reset(seed=2)
         ctrl.reset(env.plant_spec, model, 2)
-        out = []
-        for _ in range(5):
-            a = ctrl.act(obs, info)
-            obs, _, _, _, info = env.step(a)
-            out.append(a)
-        return np.array(out)
+        return np.array([step.requested for step in toolkit.steps(env, ctrl, obs, info, 5)])
 
     np.testing.assert_array_equal(actions(), actions())
 

@@ -29,15 +29,8 @@ def _drive(env, ctrl, steps, spec=None, seed=0):
     obs, info = env.reset(seed=seed)
     spec = spec or env.plant_spec
     ctrl.reset(spec, env.model(), seed)
-    actions = []
-    for _ in range(steps):
-        if ctrl.forecast_steps:
-            info["forecast"] = env.forecast(ctrl.forecast_steps)
-        prev = info["previous_action"]
-        a = ctrl.act(obs, info)
-        actions.append((np.asarray(a), prev))
-        obs, _, _, _, info = env.step(a)
-    return actions
+    return [(step.requested, step.info["previous_action"])
+            for step in toolkit.steps(env, ctrl, obs, info, steps)]
 
 
 def _assert_safe(spec, actions):

@@ -86,7 +86,9 @@ class Replay(BaseController):
     """Plays a schedule of requests in a loop; at ``bad_step`` returns ``bad`` instead."""
 
     name = "replay"
-    OPTIONS = {"schedule": (), "bad_step": None, "bad": None}
+    schedule: tuple = ()
+    bad_step: int | None = None
+    bad: object = None
 
     def act(self, obs, info):
         k = info["step"]

@@ -125,7 +125,7 @@ def test_an_action_must_be_real_numbers(action):
                                           ("mbrl", "bootstrap"), ("linear-mpc", "warm_start")])
 def test_a_switch_option_must_be_a_boolean(name, option):
     import controllers
-    with pytest.raises(ValueError, match=f"option '{option}' must be True or False, got 'no'"):
+    with pytest.raises(ValueError, match=f"controller '{name}': {option} must be True or False, got 'no'"):
         controllers.make(name, **{option: "no"})
     assert getattr(controllers.make(name, **{option: True}), option) is True
 

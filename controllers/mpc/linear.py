@@ -79,13 +79,17 @@ from __future__ import annotations
 import time
 import warnings
 
+from typing import Any, Mapping, Sequence
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from plants import checks
 from plants.actions import feasible_interval
 
 from ..base import BaseController, weight_matrix
 from ..estimators import typical_scale
+from ..options import option
 from .identification import OnlineIdentification
 from .models import check_source, resolve_source
 from .qp import SOLVED, build_mpc_problem, solve
@@ -193,19 +197,34 @@ class LinearMPCController(BaseController):
     # ARX model elsewhere, so it needs none; a source that needs one sets True in __init__.
     needs_model = False
     uses_model = True
-    OPTIONS = {"horizon": 24, "model_source": "auto", "bias_gain": 0.3,
-               "objective": "economic", "energy_weight": 0.01, "comfort_weight": 0.5,
-               "slack_weight": 10.0, "slack_weight_sq": 10.0, "move_weight": 0.1,
-               "input_weight": 0.0, "comfort_band": None, "comfort_margin": 0.5,
-               "slack_tolerance": 0.01, "target": None, "track": None, "Q": None, "R": None,
-               "cover_flow_demand": False, "demand_slack_weight": 100.0,
-               "solver_options": None, "warm_start": True}
+    horizon: int = option(24, checks.count)
+    model_source: Any = "auto"
+    bias_gain: float = option(0.3, checks.number)
+    objective: str = option("economic", checks.one_of("economic", "tracking"))
+    energy_weight: float = option(0.01, checks.number)
+    comfort_weight: float = option(0.5, checks.number)
+    slack_weight: float = option(10.0, checks.number)
+    slack_weight_sq: float = option(10.0, checks.number)
+    move_weight: float = option(0.1, checks.number)
+    input_weight: float = option(0.0, checks.number)
+    comfort_band: Mapping[str, tuple] | None = None
+    comfort_margin: float = option(0.5, checks.number)
+    slack_tolerance: float = option(0.01, checks.number)
+    target: Mapping[str, float] | Sequence[float] | None = None
+    track: Sequence[str] | None = None
+    Q: ArrayLike | None = None
+    R: ArrayLike | None = None
+    cover_flow_demand: bool = False
+    demand_slack_weight: float = option(100.0, checks.number)
+    solver_options: dict | None = None
+    warm_start: bool = True
 
-    def __init__(self, **options):
-        super().__init__(**options)
+    def __post_init__(self):
+        super().__post_init__()
         source = check_source(self.model_source, self.name)
-        self.horizon = checks.count(self.horizon, f"controller {self.name!r}: horizon")
-        self._check_weights()
+        if self.bias_gain > 1:
+            raise ValueError(f"controller {self.name!r}: bias_gain must be in [0, 1], got "
+                             f"{self.bias_gain!r}")
         self.forecast_steps = self.horizon
         # Only the linearisation needs the plant's equations (EnergyPlus has none); "auto"
         # takes them where the plant has them (uses_model) and identifies ARX elsewhere.
@@ -248,21 +267,6 @@ class LinearMPCController(BaseController):
                                                         self.source.outputs, spec, self.rng,
                                                         seed)
         self.arx = getattr(self.source, "arx", None)
-
-    def _check_weights(self):
-        for key in ("energy_weight", "comfort_weight", "slack_weight", "slack_weight_sq",
-                    "move_weight", "input_weight", "comfort_margin", "slack_tolerance",
-                    "demand_slack_weight"):
-            v = getattr(self, key)
-            if not (np.isscalar(v) and np.isfinite(v) and v >= 0):
-                raise ValueError(f"controller {self.name!r}: {key} must be a non-negative "
-                                 f"number, got {v!r}")
-        if not 0 <= float(self.bias_gain) <= 1:
-            raise ValueError(f"controller {self.name!r}: bias_gain must be in [0, 1], got "
-                             f"{self.bias_gain!r}")
-        if self.objective not in ("economic", "tracking"):
-            raise ValueError(f"controller {self.name!r}: objective must be 'economic' or "
-                             f"'tracking', got {self.objective!r}")
 
     def _used_outputs(self, spec):
         """The observations the controller uses: the comfort outputs (of ``comfort_band``

@@ -113,6 +113,8 @@ from __future__ import annotations
 import math
 import time
 
+from typing import Mapping
+
 import casadi as ca
 import numpy as np
 
@@ -122,6 +124,7 @@ from plants.actions import feasible_interval
 from ..base import BaseController
 from ..estimators import make_estimator, typical_scale
 from ..linearize import continuous_jacobians, jacobian_function, sensor_outputs
+from ..options import option
 
 __all__ = ["NonlinearMPCController", "ACCEPTED_STATUSES", "radau_coefficients"]
 
@@ -280,48 +283,39 @@ class NonlinearMPCController(BaseController):
     name = "nonlinear-mpc"
     needs_model = True
     is_oracle = True
-    OPTIONS = {"horizon": None, "scheme": "auto", "substeps": None, "degree": 3,
-               "comfort_weight": 100.0, "comfort_quadratic": 1.0, "move_weight": 1e-3,
-               "comfort_margin": 0.05, "state_source": "model", "estimator_options": None,
-               "output_limits": None, "max_iter": 200, "tol": 1e-6, "warm_start": True,
-               "ipopt_options": None, "cover_flow_demand": False,
-               "demand_slack_weight": 100.0}
+    horizon: int | None = option(None, checks.count)
+    scheme: str = option("auto", checks.one_of("auto", "rk4", "collocation"))
+    substeps: int | None = option(None, checks.count)
+    degree: int = option(3, checks.count)
+    comfort_weight: float = option(100.0, checks.number)
+    comfort_quadratic: float = option(1.0, checks.number)
+    move_weight: float = option(1e-3, checks.number)
+    comfort_margin: float = option(0.05, checks.number)
+    state_source: str = option("model", checks.one_of("model", "observer", "kalman"))
+    estimator_options: dict | None = None
+    output_limits: Mapping[str, tuple] | None = None
+    max_iter: int = option(200, checks.count, minimum=0)
+    tol: float = option(1e-6, checks.number, strict=True)
+    warm_start: bool = True
+    ipopt_options: dict | None = None
+    cover_flow_demand: bool = False
+    demand_slack_weight: float = option(100.0, checks.number)
 
-    def __init__(self, **options):
-        super().__init__(**options)
-        self._check_options()
+    def __post_init__(self):
+        super().__post_init__()
+        name = self.name
+        if self.degree > 9:
+            raise ValueError(f"controller {name!r}: degree must be an integer 1 to 9, "
+                             f"got {self.degree!r}")
+        if self.estimator_options and self.state_source == "model":
+            raise ValueError(f"controller {name!r}: estimator_options need state_source "
+                             "'observer' or 'kalman'")
+        if self.ipopt_options is not None and not isinstance(self.ipopt_options, dict):
+            raise TypeError(f"controller {name!r}: ipopt_options must be a dict")
         self.forecast_steps = int(self.horizon) if self.horizon is not None else 0
         self.fallbacks = 0
         self.slack_steps = 0
         self.last_status = None
-
-    # ----------------------------------------------------------------------- options
-    def _check_options(self):
-        name = self.name
-        if self.horizon is not None:
-            checks.count(self.horizon, f"controller {name!r}: horizon")
-        if self.scheme not in ("auto", "rk4", "collocation"):
-            raise ValueError(f"controller {name!r}: scheme must be 'auto', 'rk4' or "
-                             f"'collocation', got {self.scheme!r}")
-        if self.substeps is not None:
-            checks.count(self.substeps, f"controller {name!r}: substeps")
-        if int(self.degree) != self.degree or not 1 <= self.degree <= 9:
-            raise ValueError(f"controller {name!r}: degree must be an integer 1 to 9, "
-                             f"got {self.degree!r}")
-        for key in ("comfort_weight", "comfort_quadratic", "move_weight", "comfort_margin",
-                    "demand_slack_weight"):
-            checks.number(getattr(self, key), f"controller {name!r}: {key}")
-        if self.state_source not in ("model", "observer", "kalman"):
-            raise ValueError(f"controller {name!r}: state_source must be 'model', 'observer' "
-                             f"or 'kalman', got {self.state_source!r}")
-        if self.estimator_options and self.state_source == "model":
-            raise ValueError(f"controller {name!r}: estimator_options need state_source "
-                             "'observer' or 'kalman'")
-        checks.count(self.max_iter, f"controller {name!r}: max_iter", minimum=0)
-        if not (isinstance(self.tol, (int, float)) and self.tol > 0):
-            raise ValueError(f"controller {name!r}: tol must be positive, got {self.tol!r}")
-        if self.ipopt_options is not None and not isinstance(self.ipopt_options, dict):
-            raise TypeError(f"controller {name!r}: ipopt_options must be a dict")
 
     # ------------------------------------------------------------------------ design
     def reset(self, spec, model=None, seed=None):

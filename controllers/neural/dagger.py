@@ -54,11 +54,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from . import checkpoint as checkpoint_format
+from plants import checks
 from plants.actions import delta_scale, delta_to_action
 
+from ..options import option
+from . import checkpoint as checkpoint_format
 from .dynamics import guarded_epoch
-from .mbrl import MBRLController, _positive_int
+from .mbrl import MBRLController
 
 __all__ = ["ImitationPolicy", "PolicyInference", "DAggerController", "PolicyReport",
            "fit_policy"]
@@ -269,16 +271,14 @@ class DAggerController(MBRLController):
 
     name = "mbrl-dagger"
     _warm_start = False          # the MPC also labels states out of order: no CEM warm start
-    OPTIONS = dict(MBRLController.OPTIONS, label_capacity=10_000, label_every=1,
-                   policy_epochs=30, policy_hidden=32)
+    label_capacity: int = option(10_000, checks.count)
+    label_every: int = option(1, checks.count)
+    policy_epochs: int = option(30, checks.count)
+    policy_hidden: int = option(32, checks.count)
 
-    def __init__(self, **options):
-        super().__init__(**options)
+    def __post_init__(self):
+        super().__post_init__()
         owner = self.name
-        self.label_capacity = _positive_int(self.label_capacity, "label_capacity", owner)
-        self.label_every = _positive_int(self.label_every, "label_every", owner)
-        self.policy_epochs = _positive_int(self.policy_epochs, "policy_epochs", owner)
-        self.policy_hidden = _positive_int(self.policy_hidden, "policy_hidden", owner)
         if "mbrl-dagger" in (self.default, self.fallback):
             raise ValueError(f"controller {owner!r}: default and fallback cannot be a "
                              f"learning controller")

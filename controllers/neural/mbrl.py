@@ -45,7 +45,6 @@ from __future__ import annotations
 import os
 import time
 from collections import deque
-from numbers import Real
 from pathlib import Path
 
 import numpy as np
@@ -56,17 +55,15 @@ from plants.actions import feasible_interval
 from plants.spec import PlantSpec
 
 from ..base import BaseController
+from ..options import option
 from . import checkpoint as checkpoint_format
 from .checkpoint import CheckpointError
-from .dynamics import DynamicsModel, WindowDataset, make_states, resolve_device, train
+from .dynamics import (READOUTS, DynamicsModel, WindowDataset, make_states, resolve_device,
+                       train)
 from .ensemble import DynamicsEnsemble, combine_reports
 from .shooting import RewardTerms, ShootingMPC
 
 __all__ = ["MBRLController", "CheckpointError"]
-
-
-def _positive_int(value, what: str, owner: str, minimum: int = 1) -> int:
-    return checks.count(value, f"controller {owner!r}: {what}", minimum)
 
 
 def _check_checkpoint_path(value, owner: str) -> None:
@@ -209,50 +206,42 @@ class MBRLController(BaseController):
     name = "mbrl"
     needs_model = False
     _warm_start = True           # CEM warm start from the last plan (DAgger labels: False)
-    OPTIONS = {"init_days": 65, "init_steps": None, "dataset_days": 120,
-               "retrain_every_days": 7,
-               "epochs": 30, "window": 20, "horizon": 5, "candidates": 8192, "hidden": 32,
-               "readout": "attention+last",
-               "gamma": 0.95, "default": "safe-exploration", "fallback": "pid",
-               "device": "auto",
-               "threads": 2,
-               "method": "incremental", "obs_range": None, "sampler": "uniform",
-               "cem_iterations": 3, "elite_fraction": 0.1, "ensemble": 1,
-               "pessimism": "worst", "kappa": 1.0, "bootstrap": False, "comfort_bonus": 1.0,
-               "band_margin": 0.0, "cover_flow_demand": False, "checkpoint": None,
-               "checkpoint_every_days": 7}
+    init_days: int = option(65, checks.count)
+    init_steps: int | None = option(None, checks.count)
+    dataset_days: int = option(120, checks.count)
+    retrain_every_days: int = option(7, checks.count)
+    epochs: int = option(30, checks.count)
+    window: int = option(20, checks.count)
+    horizon: int = option(5, checks.count)
+    candidates: int = option(8192, checks.count)
+    hidden: int = option(32, checks.count)
+    readout: str = option("attention+last", checks.one_of(*READOUTS))
+    gamma: float = option(0.95, checks.fraction)
+    default: str = "safe-exploration"
+    fallback: str = "pid"
+    device: str = "auto"
+    threads: int | None = option(2, checks.count, optional=True)
+    method: str = option("incremental", checks.one_of("incremental", "full", "stateful"))
+    obs_range: tuple | None = None
+    sampler: str = "uniform"
+    cem_iterations: int = option(3, checks.count)
+    elite_fraction: float = 0.1
+    ensemble: int = option(1, checks.count)
+    pessimism: str = "worst"
+    kappa: float = 1.0
+    bootstrap: bool = False
+    comfort_bonus: float = 1.0
+    band_margin: float = 0.0
+    cover_flow_demand: bool = False
+    checkpoint: str | os.PathLike | None = None
+    checkpoint_every_days: int = option(7, checks.count)
 
-    def __init__(self, **options):
-        super().__init__(**options)
+    def __post_init__(self):
+        super().__post_init__()
         owner = self.name
-        self.init_days = _positive_int(self.init_days, "init_days", owner)
-        if self.init_steps is not None:
-            self.init_steps = _positive_int(self.init_steps, "init_steps", owner)
-        self.dataset_days = _positive_int(self.dataset_days, "dataset_days", owner)
-        self.retrain_every_days = _positive_int(self.retrain_every_days, "retrain_every_days",
-                                                owner)
-        self.epochs = _positive_int(self.epochs, "epochs", owner)
-        self.window = _positive_int(self.window, "window", owner)
-        self.horizon = _positive_int(self.horizon, "horizon", owner)
-        self.candidates = _positive_int(self.candidates, "candidates", owner)
-        self.hidden = _positive_int(self.hidden, "hidden", owner)
-        from .dynamics import READOUTS
-        if self.readout not in READOUTS:
-            raise ValueError(f"controller {owner!r}: readout must be one of {READOUTS}, "
-                             f"got {self.readout!r}")
         if self.horizon > self.window:
             raise ValueError(f"controller {owner!r}: horizon ({self.horizon}) must not exceed "
                              f"window ({self.window})")
-        if (isinstance(self.gamma, bool) or not isinstance(self.gamma, Real)
-                or not 0.0 < float(self.gamma) <= 1.0):
-            raise ValueError(f"controller {owner!r}: gamma must be in (0, 1], "
-                             f"got {self.gamma!r}")
-        self.gamma = float(self.gamma)
-        if self.threads is not None:
-            self.threads = _positive_int(self.threads, "threads", owner)
-        if self.method not in ("incremental", "full", "stateful"):
-            raise ValueError(f"controller {owner!r}: method must be 'incremental', 'full' or "
-                             f"'stateful', got {self.method!r}")
         import controllers
         for what in ("default", "fallback"):
             value = getattr(self, what)
@@ -277,12 +266,8 @@ class MBRLController(BaseController):
                                  f"same length, got {self.obs_range!r}")
             self._obs_low = np.where(np.isnan(low), -np.inf, low)
             self._obs_high = np.where(np.isnan(high), np.inf, high)
-        self.ensemble = _positive_int(self.ensemble, "ensemble", owner)
-        self.cem_iterations = _positive_int(self.cem_iterations, "cem_iterations", owner)
         # a bad planner option fails here, not after 65 days of data collection
         self._check_planner_options()
-        self.checkpoint_every_days = _positive_int(self.checkpoint_every_days,
-                                                   "checkpoint_every_days", owner)
         _check_checkpoint_path(self.checkpoint, owner)
         self.trained = False
         self.trainings = self.training_failures = self.sensor_faults = 0

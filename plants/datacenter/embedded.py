@@ -31,9 +31,9 @@ import casadi as ca
 import numpy as np
 
 from .. import checks
-from ..base import StatePlant, reject_unknown_options
+from ..base import StatePlant
 from ..spec import PlantModel
-from .ite import ite_curve
+from .ite import ite_curve as _ite_curve
 from .params import AIR_STARVATION, AIR_STARVATION_TEXT, DataCenterParams
 from .physics import (HEAT_FLOW_NAMES, _affine_zone, _apply_step, _equilibrium,
                       _server_regime, _step_operator, _supply_reaches_setpoint, _SymbolicOps,
@@ -41,7 +41,7 @@ from .physics import (HEAT_FLOW_NAMES, _affine_zone, _apply_step, _equilibrium,
                       hvac_power, ite_air_demand, ite_inlet_temperature,
                       minimum_outdoor_air_supply, plant_power, plenum_outlet_temperature,
                       supply_air_temperature, zone_derivatives, zone_heat_rates)
-from .scenario import DATACENTER_SPEC, SCENARIO_OPTIONS, ZONE_NAMES, DataCenterScenario
+from .scenario import DATACENTER_SPEC, ZONE_NAMES, DataCenterScenario
 
 __all__ = ["DataCenterPlant"]
 
@@ -105,25 +105,24 @@ class DataCenterPlant(StatePlant):
     #: (:func:`~plants.datacenter.physics.building_control`).
     has_building_control = True
 
-    _OPTIONS = SCENARIO_OPTIONS + ("params", "ite_curve", "air_starvation")
-
-    def __init__(self, **options):
-        reject_unknown_options("datacenter", options, self._OPTIONS)
-        params = options.get("params") or DataCenterParams.calibrated()
+    def __init__(self, *, city: str | None = None, weather=None, days: float = 7.0,
+                 start_day: int = 0, load_noise: float = 0.1, repeat_weather: bool = False,
+                 params: DataCenterParams | None = None, ite_curve=None,
+                 air_starvation: str | None = None):
+        params = params or DataCenterParams.calibrated()
         if not isinstance(params, DataCenterParams):
             raise TypeError("params must be a DataCenterParams")
-        if options.get("ite_curve") is not None:
-            params = replace(params, ite_curve=ite_curve(options["ite_curve"]))
-        starvation = options.get("air_starvation", params.air_starvation)
+        if ite_curve is not None:
+            params = replace(params, ite_curve=_ite_curve(ite_curve))
+        starvation = params.air_starvation if air_starvation is None else air_starvation
         if starvation not in AIR_STARVATION:
             raise ValueError(f"datacenter: unknown air_starvation {starvation!r}; choose one "
                              f"of {list(AIR_STARVATION)}")
         params = replace(params, air_starvation=starvation)
-        super().__init__(days=options.get("days", 7.0), start_day=options.get("start_day", 0),
-                         lookahead_steps=96)
+        super().__init__(days=days, start_day=start_day, lookahead_steps=96)
         self.scenario = DataCenterScenario(
-            **{k: v for k, v in options.items() if k in SCENARIO_OPTIONS},
-            lookahead_steps=self.lookahead_steps)
+            city=city, weather=weather, days=days, start_day=start_day, load_noise=load_noise,
+            repeat_weather=repeat_weather, lookahead_steps=self.lookahead_steps)
         self.weather = self.scenario.weather
         self.params = replace(params, site_pressure=float(np.mean(self.weather.pressure)))
         # What a controller may constrain follows this instance's assumptions.

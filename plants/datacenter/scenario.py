@@ -20,7 +20,7 @@ from ..spec import AdditiveLoad, PIDGains, PlantSpec
 from .physics import cpu_loading_schedule
 
 __all__ = ["DATACENTER_SPEC", "ZONE_NAMES", "DISTURBANCE_NAMES", "DISTURBANCE_UNITS", "DataCenterScenario",
-           "Calendar", "SCENARIO_OPTIONS"]
+           "Calendar"]
 
 #: The entries of ``info["disturbance"]``: outdoor dry-bulb and dew point, each zone's CPU
 #: loading.
@@ -82,9 +82,6 @@ DATACENTER_SPEC = PlantSpec(
 
 #: Zone names in the order of the spec's per-zone entries.
 ZONE_NAMES = ("west", "east")
-
-#: Options of :class:`DataCenterScenario`, accepted by both simulators.
-SCENARIO_OPTIONS = ("city", "weather", "days", "start_day", "load_noise", "repeat_weather")
 
 _MONTH_DAYS = (31, 28, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31)
 

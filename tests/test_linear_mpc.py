@@ -410,3 +410,24 @@ def test_online_arx_leaves_out_the_disturbances_a_building_does_not_measure():
     measured = [i for i, n in enumerate(spec.disturbance_names)
                 if n not in spec.unmeasured_disturbances]
     assert list(fitted.disturbance_index) == measured == [2, 3]
+
+
+def test_a_model_source_mapping_is_the_source_a_grid_file_can_name():
+    """A sweep's grid (and its store key) holds JSON: {"kind": "arx", ...} builds the source."""
+    from controllers.mpc.models import ARXSource
+    from toolkit.store import task_key
+    from toolkit.sweep import expand_grid
+    ctrl = LinearMPCController(model_source={"kind": "arx", "orders": [1, 2, 1],
+                                             "warmup_steps": 300})
+    assert isinstance(ctrl.model_source, ARXSource) and ctrl.model_source.orders == (1, 2, 1)
+    assert not ctrl.needs_model                                  # ARX needs no plant model
+    tasks = expand_grid({"plant": "datacenter", "scenarios": [{"city": "SF", "days": 1}],
+                         "controllers": [{"name": "linear-mpc", "grid": {"model_source": [
+                             {"kind": "arx", "orders": [1, 2, 1]},
+                             {"kind": "arx", "orders": [2, 3, 2]}]}}]})
+    keys = {task_key(t, version="v") for t in tasks}
+    assert len(keys) == 2                                        # distinct, hashable keys
+    with pytest.raises(ValueError, match="needs 'kind'"):
+        LinearMPCController(model_source={"orders": [1, 2, 1]})
+    with pytest.raises(TypeError, match="model_source 'arx'.*ordrs"):
+        LinearMPCController(model_source={"kind": "arx", "ordrs": [1, 2, 1]})

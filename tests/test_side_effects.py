@@ -208,3 +208,14 @@ def test_ppo_trainings_are_shared_by_copies_not_by_the_process(monkeypatch):
     assert len(calls) == 4
     back = pickle.loads(pickle.dumps(copy.deepcopy(original)))
     assert back._trainings == {} and back._trainings is not original._trainings
+
+
+def test_seeded_seeds_and_restores_only_the_generators_the_work_uses():
+    import torch
+
+    from controllers.neural.seeding import seeded
+    before = torch.random.get_rng_state()
+    with seeded(5):
+        inside = torch.rand(3)
+    assert torch.equal(torch.random.get_rng_state(), before)        # the caller's stream
+    assert torch.equal(inside, torch.rand(3, generator=torch.Generator().manual_seed(5)))

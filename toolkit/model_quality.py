@@ -24,10 +24,11 @@ from numbers import Real
 
 import numpy as np
 import pandas as pd
-import torch
 
-from controllers.neural.dynamics import DynamicsModel, WindowDataset, make_states, train
+from controllers.neural.dynamics import (DynamicsModel, WindowDataset, make_states,
+                                        resolve_device, train)
 from controllers.neural.quality import deviation_percent, int_at_least, open_loop
+from controllers.neural.seeding import seeded
 
 from .calibration import ReplayController, random_safe_actions
 from .rollout import rollout
@@ -241,8 +242,7 @@ def deviation_table(plant: str = "datacenter", windows=(5, 10, 15, 20),
                 if len(dataset) < 2:
                     raise ValueError(f"{city} training data give {len(dataset)} windows of "
                                      f"{W} steps; need more train_days")
-                with torch.random.fork_rng(devices=[]):
-                    torch.manual_seed(seed)
+                with seeded(seed, resolve_device(device)):
                     model = DynamicsModel(n_obs + n_act, n_act, hidden=hidden, device=device,
                                           readout=readout)
                     t0 = time.perf_counter()

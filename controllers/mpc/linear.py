@@ -105,11 +105,12 @@ class LinearMPCController(BaseController):
     horizon : int, optional
         Prediction and control horizon, steps (default 24: 6 h on the data center, 24 min on
         the single zone).
-    model_source : ModelSource or {"auto", "linearization", "arx"}, optional
+    model_source : ModelSource, mapping or {"auto", "linearization", "arx"}, optional
         Where the prediction model comes from, with that source's options
         (:class:`~controllers.mpc.models.LinearizationSource`,
         :class:`~controllers.mpc.models.ARXSource`; a name gives the source with its default
-        options). ``"auto"`` (default): the linearisation when the plant gives a model, else
+        options, a mapping ``{"kind": "arx", "orders": [2, 3, 2], ...}`` the source with those:
+        the form a sweep's grid file and its store keys can hold). ``"auto"`` (default): the linearisation when the plant gives a model, else
         ARX identified online.
     bias_gain : float, optional
         Gain of the low-pass filter that turns the one-step prediction error into the output
@@ -221,7 +222,8 @@ class LinearMPCController(BaseController):
 
     def __post_init__(self):
         super().__post_init__()
-        source = check_source(self.model_source, self.name)
+        # a mapping (from a grid file) becomes its source object here
+        source = self.model_source = check_source(self.model_source, self.name)
         if self.bias_gain > 1:
             raise ValueError(f"controller {self.name!r}: bias_gain must be in [0, 1], got "
                              f"{self.bias_gain!r}")

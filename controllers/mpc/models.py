@@ -21,7 +21,7 @@ the name ``"linearization"`` or ``"arx"`` for the source with its default option
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import Any, ClassVar, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -450,14 +450,28 @@ SOURCES = {"linearization": LinearizationSource, "arx": ARXSource}
 
 
 def check_source(value, owner: str):
-    """``value`` if it is a valid ``model_source``: ``"auto"``, a name of :data:`SOURCES` or
-    a :class:`ModelSource`; ValueError naming ``owner`` otherwise."""
+    """The ``model_source`` that ``value`` stands for, checked: ``"auto"``, a name of
+    :data:`SOURCES`, a :class:`ModelSource`, or a mapping ``{"kind": name, **options}``
+    (what a sweep's grid file or the command line can write, e.g. ``{"kind": "arx",
+    "orders": [2, 3, 2]}``), built into that source. ValueError naming ``owner`` otherwise."""
+    if isinstance(value, Mapping):
+        options = dict(value)
+        kind = options.pop("kind", None)
+        if kind not in SOURCES:
+            raise ValueError(f"controller {owner!r}: a model_source mapping needs 'kind', one "
+                             f"of {list(SOURCES)}; got {value!r}")
+        if "orders" in options and isinstance(options["orders"], list):
+            options["orders"] = tuple(options["orders"])      # YAML and JSON give lists
+        try:
+            return SOURCES[kind](**options)
+        except TypeError as exc:
+            raise TypeError(f"controller {owner!r}: model_source {kind!r}: {exc}") from None
     named = isinstance(value, str)
     if (value == "auto" or value in SOURCES) if named else isinstance(value, ModelSource):
         return value
     raise ValueError(f"controller {owner!r}: model_source must be 'auto', "
-                     f"{', '.join(repr(k) for k in SOURCES)} or a source object "
-                     f"(LinearizationSource(...), ARXSource(...)); got {value!r}")
+                     f"{', '.join(repr(k) for k in SOURCES)}, a mapping with 'kind' or a "
+                     f"source object (LinearizationSource(...), ARXSource(...)); got {value!r}")
 
 
 def resolve_source(value, model) -> ModelSource:

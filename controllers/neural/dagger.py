@@ -61,6 +61,7 @@ from ..options import option
 from . import checkpoint as checkpoint_format
 from .dynamics import guarded_epoch
 from .mbrl import MBRLController
+from .seeding import seeded
 
 __all__ = ["ImitationPolicy", "PolicyInference", "DAggerController", "PolicyReport",
            "fit_policy"]
@@ -290,8 +291,7 @@ class DAggerController(MBRLController):
     def reset(self, spec, model=None, seed=None):
         super().reset(spec, model, seed)
         n_state = self._n_obs + self._n_act
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(self._seed + 104729)
+        with seeded(self._seed + 104729):
             self.policy = ImitationPolicy(n_state, self._n_act, hidden=self.policy_hidden)
         self.policy.eval()
         self._inference = PolicyInference(self.policy)
@@ -405,8 +405,7 @@ class DAggerController(MBRLController):
         states = np.stack([s for _, s, _ in self.labels])
         z = np.stack([z for _, _, z in self.labels])
         run_seed = self._seed + 15485863 + 7919 * self.policy_trainings
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(run_seed)
+        with seeded(run_seed):
             report = fit_policy(self.policy, hist, states, z, epochs=self.policy_epochs,
                                 seed=run_seed)
         self.policy_trainings += 1

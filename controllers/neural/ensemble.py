@@ -26,6 +26,7 @@ from torch import nn
 from plants import checks
 
 from .dynamics import DynamicsModel, Normalizer, TrainReport, WindowDataset, resolve_device, train
+from .seeding import seeded
 
 __all__ = ["DynamicsEnsemble", "combine_reports"]
 
@@ -76,8 +77,7 @@ class DynamicsEnsemble(nn.Module):
         built = []
         for s in _member_seeds(seed, int(members)):
             # fork: member initialisation must not move the caller's global torch RNG
-            with torch.random.fork_rng(devices=self._rng_devices()):
-                torch.manual_seed(s)
+            with seeded(s, self._device):
                 built.append(DynamicsModel(n_state, n_action, hidden=hidden, dropout=dropout,
                                            device=str(self._device), readout=readout))
         self.members = nn.ModuleList(built)
@@ -108,10 +108,6 @@ class DynamicsEnsemble(nn.Module):
     def normalizer(self, value: Normalizer | None) -> None:
         for m in self.members:
             m.normalizer = value
-
-    def _rng_devices(self):
-        dev = self._device
-        return [dev.index or 0] if dev.type == "cuda" else []
 
     # --------------------------------------------------------------- prediction
     def rollout(self, history_states, history_actions, state, actions, *,
@@ -188,8 +184,7 @@ class DynamicsEnsemble(nn.Module):
         for member, s in zip(self.members, _member_seeds(seed, self.n_members)):
             member_data = self._resample(data, s) if bootstrap else data
             previous = member.normalizer
-            with torch.random.fork_rng(devices=self._rng_devices()):
-                torch.manual_seed(s)
+            with seeded(s, self._device):
                 report = train(member, member_data, epochs=epochs, batch=batch, lr=lr,
                                split=split, seed=s)
             if report.diverged and report.epochs == 0 and previous is not None:

@@ -48,7 +48,6 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from plants import checks
 from plants.actions import feasible_interval
@@ -61,6 +60,7 @@ from .checkpoint import CheckpointError
 from .dynamics import (READOUTS, DynamicsModel, WindowDataset, make_states, resolve_device,
                        train)
 from .ensemble import DynamicsEnsemble, combine_reports
+from .seeding import seeded
 from .shooting import RewardTerms, ShootingMPC
 
 __all__ = ["MBRLController", "CheckpointError"]
@@ -461,8 +461,7 @@ class MBRLController(BaseController):
             raise ValueError(f"controller {self.name!r}: obs_range has "
                              f"{self._obs_low.size} entries, plant {spec.name!r} has "
                              f"{n_obs} observations")
-        with torch.random.fork_rng(devices=self._rng_devices()):
-            torch.manual_seed(self._seed)
+        with seeded(self._seed, self._device):
             if self.ensemble > 1:
                 self.net = DynamicsEnsemble(n_obs + n_act, n_act, members=self.ensemble,
                                             hidden=self.hidden, device=str(self._device),
@@ -487,9 +486,6 @@ class MBRLController(BaseController):
         self._last_action = np.asarray(spec.nominal_action, dtype=float).copy()
         self._act_prev = None          # previous action seen by act() for the current step
         self._saved_at = None          # step of the last automatic checkpoint
-
-    def _rng_devices(self):
-        return [self._device] if self._device.type == "cuda" else []
 
     # ------------------------------------------------------------------- acting
     def act(self, obs, info):
@@ -634,8 +630,7 @@ class MBRLController(BaseController):
         self._next_train = self._steps + self._retrain_steps
         previous_norm = self.net.normalizer
         run_seed = self._seed + 7919 * self.trainings
-        with torch.random.fork_rng(devices=self._rng_devices()):
-            torch.manual_seed(run_seed)
+        with seeded(run_seed, self._device):
             if self.ensemble > 1:
                 # each member keeps its own statistics when it fails (train_members)
                 report = combine_reports(self.net.train_members(

@@ -219,3 +219,31 @@ def test_seeded_seeds_and_restores_only_the_generators_the_work_uses():
         inside = torch.rand(3)
     assert torch.equal(torch.random.get_rng_state(), before)        # the caller's stream
     assert torch.equal(inside, torch.rand(3, generator=torch.Generator().manual_seed(5)))
+
+
+def test_rollout_holds_blas_at_one_thread_and_restores_it():
+    """Small linear algebra runs on one BLAS thread inside a rollout (a busy machine would
+    make every LQR decision wait for a second core); the caller's limits come back after."""
+    from threadpoolctl import threadpool_info
+
+    import toolkit
+    from controllers.base import BaseController
+    from toolkit.threads import blas_threads
+
+    def blas():
+        return sorted(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+
+    seen = []
+
+    class Probe(BaseController):
+        name = "probe"
+
+        def act(self, obs, info):
+            seen.append(blas())
+            return self.spec.nominal_action
+
+    with blas_threads(2):
+        before = blas()
+        toolkit.rollout("datacenter", Probe(), toolkit.Scenario(days=0.25))
+        assert blas() == before
+    assert seen and all(counts == [1] * len(counts) for counts in seen)

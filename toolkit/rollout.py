@@ -33,7 +33,7 @@ from plants.spec import PlantSpec
 
 from .loop import RolloutError, steps
 from .scenario import Scenario
-from .threads import torch_threads
+from .threads import ROLLOUT_BLAS_THREADS, blas_threads, torch_threads
 from .trajectory import TrajectoryRecorder
 
 __all__ = ["rollout", "RolloutResult", "RolloutError", "build_plant", "PROGRESS_LOG_S",
@@ -178,6 +178,13 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
         returns a non-finite observation or reward (which would corrupt every KPI); the
         message names the controller, scenario and step.
     """
+    # Small linear algebra on one BLAS thread, from the controller's design (reset) on.
+    with blas_threads(ROLLOUT_BLAS_THREADS):
+        return _rollout(plant, controller, scenario, progress, label)
+
+
+def _rollout(plant, controller, scenario, progress, label) -> RolloutResult:
+    """:func:`rollout`'s body, inside its thread limits."""
     scenario = scenario or Scenario()
     if isinstance(controller, str):
         controller = controller_registry.make(controller)

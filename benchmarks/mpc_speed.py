@@ -145,7 +145,7 @@ def main(argv=None):
     print(f"load average before: {os.getloadavg()[0]:.2f} (2-core machine: ~0 means idle)")
     rows, n, ctrl = linear(args.days, args.horizon, args.operating_point)
     print(f"linear-mpc on datacenter SF, {args.days:g} days = {n} steps, horizon "
-          f"{args.horizon}, operating_point={ctrl.operating_point!r}, "
+          f"{args.horizon}, operating_point={ctrl.source_options.operating_point!r}, "
           f"cvxpy {cp.__version__}, OSQP settings {DEFAULT_SOLVER_OPTIONS}")
     extra, note = nonlinear(args.nonlinear_days)
     if extra is not None:

@@ -155,6 +155,25 @@ def jacobian_function(model) -> ca.Function:
                         h, ca.jacobian(h, x), ca.jacobian(h, u), ca.jacobian(h, d)])
 
 
+#: ``id(model) -> (model, jacobian_function(model))`` of the models linearised last: building
+#: the symbolic Jacobians costs about 3 ms, evaluating them 0.1 ms, and the linear MPC
+#: relinearises the same model every step. The model is held so that its id stays its own.
+_JACOBIANS: dict[int, tuple[object, ca.Function]] = {}
+_JACOBIANS_KEPT = 16
+
+
+def _jacobians_of(model) -> ca.Function:
+    """:func:`jacobian_function` of ``model``, built once per model object."""
+    hit = _JACOBIANS.get(id(model))
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    function = jacobian_function(model)
+    if len(_JACOBIANS) >= _JACOBIANS_KEPT:
+        _JACOBIANS.pop(next(iter(_JACOBIANS)))           # the oldest
+    _JACOBIANS[id(model)] = (model, function)
+    return function
+
+
 def _point(model, x, u, d):
     x, u, d = (np.asarray(v, dtype=float).ravel() for v in (x, u, d))
     for what, v, n in (("x", x, model.nx), ("u", u, model.nu), ("d", d, model.nd)):
@@ -185,7 +204,7 @@ def continuous_jacobians(model, x, u, d) -> ContinuousJacobians:
         Per model time unit (``model.time_unit`` seconds).
     """
     x, u, d = _point(model, x, u, d)
-    out = [np.asarray(v, dtype=float) for v in jacobian_function(model)(x, u, d)]
+    out = [np.asarray(v, dtype=float) for v in _jacobians_of(model)(x, u, d)]
     f0, A, B, E, y0, C, D, F = out
     return ContinuousJacobians(A=A, B=B, E=E, C=C, D=D, F=F, f0=f0.ravel(), y0=y0.ravel())
 

@@ -395,3 +395,25 @@ def test_unknown_lqr_option_is_rejected(cls):
         cls(definitely_not_an_option=1)
     with pytest.raises(TypeError, match="unknown option"):
         make_estimator("observer", definitely_not_an_option=1)
+
+
+def test_a_models_jacobians_are_built_once_and_give_the_same_linearisation(monkeypatch):
+    """The linear MPC relinearises every step: the symbolic Jacobians (about 3 ms to build)
+    are built once per model object, and the cached function gives the same numbers."""
+    import controllers.linearize as module
+    model = plants.make("datacenter", days=0.25).model()
+    point = (model.x0, model.u0, model.d0)
+    fresh = linearize(model, *point, 900.0)
+    builds = []
+    real = module.jacobian_function
+    monkeypatch.setattr(module, "jacobian_function", lambda m: builds.append(m) or real(m))
+    monkeypatch.setattr(module, "_JACOBIANS", {})
+    first = linearize(model, *point, 900.0)
+    again = linearize(model, *point, 900.0)
+    assert len(builds) == 1
+    for name in ("A", "B", "E", "C", "D", "F", "offset"):
+        np.testing.assert_array_equal(getattr(first, name), getattr(fresh, name))
+        np.testing.assert_array_equal(getattr(again, name), getattr(fresh, name))
+    other = plants.make("datacenter", days=0.25).model()       # another object: its own
+    linearize(other, *point, 900.0)
+    assert len(builds) == 2

@@ -2,13 +2,15 @@
 
 Measured on the data center (SF, from 1 January) in closed loop, horizon 24 steps:
 
-- **warm**: what ``linear-mpc`` does every step, ``problem.solve(solver=cp.OSQP,
-  warm_start=True)`` on the QP built once at reset (new parameter values only);
-- **cold**: right after each warm solve, the *same* QP solved again with ``warm_start=False``:
-  cvxpy sets up a fresh OSQP solver (new factorisation, no initial iterate). Both see the same
-  parameter values, so the comparison is per QP. (The cold solve leaves its solver in cvxpy's
-  cache; the next warm solve starts from that solution of the same QP, which is what the warm
-  solve itself would have left there.)
+- **warm**: what ``linear-mpc`` does every step, :func:`controllers.mpc.qp.solve` with
+  warm start on the QP built once at reset (new parameter values only);
+- **cvxpy's problem.solve, warm**: the same run again with the controller solving through
+  ``problem.solve(solver=cp.OSQP, warm_start=True)``, what it did before :func:`qp.solve`
+  skipped the steps of ``problem.solve`` it does not need: the baseline, same process;
+- **cold**: right after, the *same* QP through ``problem.solve`` with ``warm_start=False``:
+  a fresh OSQP solver (new factorisation, no initial iterate). All see the same parameter
+  values, so the comparison is per QP. The controller's own solver is separate from cvxpy's,
+  so these extra solves do not warm-start it.
 - **rebuilt**: every 16th step, a new cvxpy problem is built and solved once: what a
   controller that did not keep its problem would pay (canonicalisation included).
 - ``act``: the controller's whole decision as :func:`toolkit.rollout` times it (estimator,
@@ -35,6 +37,7 @@ os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
 import argparse              # noqa: E402
 import importlib             # noqa: E402
+import multiprocessing as mp  # noqa: E402
 import time                  # noqa: E402
 import warnings              # noqa: E402
 
@@ -56,8 +59,9 @@ class _TimedMPC(LinearMPCController):
 
     def reset(self, spec, model=None, seed=None):
         super().reset(spec, model, seed)
-        self.times = {"warm": [], "warm_osqp": [], "warm_iter": [], "cold": [],
-                      "cold_osqp": [], "cold_iter": [], "rebuilt": [], "extra": []}
+        self.times = {"warm": [], "warm_osqp": [], "warm_iter": [], "cvxpy": [],
+                      "cvxpy_osqp": [], "cvxpy_iter": [], "cold": [], "cold_osqp": [],
+                      "cold_iter": [], "rebuilt": [], "extra": []}
 
     def _solve(self):
         options = dict(DEFAULT_SOLVER_OPTIONS, **(self.solver_options or {}))
@@ -65,8 +69,10 @@ class _TimedMPC(LinearMPCController):
         t0 = time.perf_counter()
         status = super()._solve()
         self.times["warm"].append(time.perf_counter() - t0)
-        self._record("warm", prob)
-        x = self.mpc.U.value.copy() if self.mpc.U.value is not None else None
+        solution = self.mpc.solution
+        self.times["warm_osqp"].append(solution.solve_s)
+        self.times["warm_iter"].append(solution.iterations or 0)
+        kept = [(v, None if v.value is None else v.value.copy()) for v in self.mpc.variables]
         t0 = time.perf_counter()
         prob.solve(solver=cp.OSQP, warm_start=False, **options)
         self.times["cold"].append(time.perf_counter() - t0)
@@ -83,9 +89,9 @@ class _TimedMPC(LinearMPCController):
             extra += self.times["rebuilt"][-1]
             self.mpc = saved
         self.times["extra"].append(extra)      # not part of the controller's own decision
-        # Restore the warm solution as the controller's answer (same QP, same tolerance).
-        if x is not None:
-            self.mpc.U.value = x
+        # Restore the warm solution as the controller's answer.
+        for variable, value in kept:
+            variable.save_value(value)
         return status
 
     def _record(self, kind, prob):
@@ -94,9 +100,43 @@ class _TimedMPC(LinearMPCController):
         self.times[f"{kind}_iter"].append(stats.num_iters or 0)
 
 
+def _busy(stop) -> None:
+    while not stop.is_set():
+        pass
+
+
 def _ms(values):
     v = np.asarray(values, float) * 1e3
     return float(np.median(v)), float(np.percentile(v, 95))
+
+
+def _solve_through_problem(mpc, *, warm_start=True, solver_options=None):
+    """The baseline: the whole of cvxpy's ``problem.solve``, as before ``qp.solve``."""
+    from controllers.mpc.qp import QPSolution
+    options = dict(DEFAULT_SOLVER_OPTIONS, **(solver_options or {}))
+    try:
+        mpc.problem.solve(solver=cp.OSQP, warm_start=bool(warm_start), **options)
+    except cp.error.SolverError as exc:
+        mpc.solution = QPSolution(f"solver_error: {exc}")
+        return mpc.solution.status
+    stats = mpc.problem.solver_stats
+    mpc.solution = QPSolution(str(mpc.problem.status), float(mpc.problem.value or np.nan),
+                              stats.solve_time or float("nan"), stats.num_iters)
+    return mpc.solution.status
+
+
+def baseline_warm(days: float, horizon: int) -> float:
+    """Median warm solve, ms, with the controller solving through ``problem.solve``."""
+    module = importlib.import_module("controllers.mpc.linear")
+    saved, module.solve = module.solve, _solve_through_problem
+    try:
+        ctrl = LinearMPCController(horizon=horizon)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            toolkit.rollout("datacenter", ctrl, toolkit.Scenario(city="SF", days=days))
+    finally:
+        module.solve = saved
+    return float(np.median([e["solve_ms"] for e in ctrl.log if e["status"] != "warmup"]))
 
 
 def linear(days: float, horizon: int, operating_point):
@@ -141,9 +181,23 @@ def main(argv=None):
                         help="linearisation point (default: the controller's default)")
     parser.add_argument("--nonlinear-days", type=float, default=0.5,
                         help="nonlinear oracle run, days (default 0.5)")
+    parser.add_argument("--busy", type=int, default=0,
+                        help="busy-loop processes beside the linear MPC's run (default 0)")
     args = parser.parse_args(argv)
     print(f"load average before: {os.getloadavg()[0]:.2f} (2-core machine: ~0 means idle)")
-    rows, n, ctrl = linear(args.days, args.horizon, args.operating_point)
+    stop = mp.Event()
+    busy = [mp.Process(target=_busy, args=(stop,), daemon=True) for _ in range(args.busy)]
+    for p in busy:
+        p.start()
+    try:
+        rows, n, ctrl = linear(args.days, args.horizon, args.operating_point)
+        base = baseline_warm(args.days, args.horizon)
+    finally:
+        stop.set()
+        for p in busy:
+            p.join(5)
+    if args.busy:
+        print(f"with {args.busy} busy loop(s) beside it")
     print(f"linear-mpc on datacenter SF, {args.days:g} days = {n} steps, horizon "
           f"{args.horizon}, operating_point={ctrl.source_options.operating_point!r}, "
           f"cvxpy {cp.__version__}, OSQP settings {DEFAULT_SOLVER_OPTIONS}")
@@ -156,6 +210,8 @@ def main(argv=None):
         print(f"{name:30s} {med:10.2f} {p95:10.2f} {its:>7s}")
     print(note)
     warm = rows[0][1]
+    print(f"baseline, the controller through cvxpy's problem.solve: warm median {base:.2f} ms; "
+          f"ratio baseline / qp.solve {base / warm:.2f} (same process)")
     verdict = "PASS" if warm <= TARGET_MS else "FAIL"
     print(f"target: linear MPC warm median <= {TARGET_MS:g} ms: {verdict} ({warm:.2f} ms)")
     print(f"load average after: {os.getloadavg()[0]:.2f}")

@@ -431,3 +431,27 @@ def test_a_model_source_mapping_is_the_source_a_grid_file_can_name():
         LinearMPCController(model_source={"orders": [1, 2, 1]})
     with pytest.raises(TypeError, match="model_source 'arx'.*ordrs"):
         LinearMPCController(model_source={"kind": "arx", "ordrs": [1, 2, 1]})
+
+
+def test_solve_gives_what_cvxpys_problem_solve_gives():
+    """qp.solve runs only the steps of problem.solve that the controller needs; on the same
+    parameters it returns the same solution, bit for bit, and cvxpy's optimal value."""
+    import cvxpy as cp
+
+    from controllers.mpc.qp import DEFAULT_SOLVER_OPTIONS, solve
+    env = plants.make("datacenter", days=0.25, **SF)
+    ctrl = LinearMPCController()
+    obs, info = env.reset(seed=0)
+    ctrl.reset(env.plant_spec, env.model(), 0)
+    for _ in toolkit.steps(env, ctrl, obs, info, 6):
+        pass
+    mpc = ctrl.mpc
+    assert solve(mpc, warm_start=False) in SOLVED
+    mine = (mpc.U.value.copy(), mpc.X.value.copy(), mpc.S.value.copy(), mpc.solution)
+    mpc.problem.solve(solver=cp.OSQP, warm_start=False, **DEFAULT_SOLVER_OPTIONS)
+    np.testing.assert_array_equal(mine[0], mpc.U.value)
+    np.testing.assert_array_equal(mine[1], mpc.X.value)
+    np.testing.assert_array_equal(mine[2], mpc.S.value)
+    assert mine[3].status == mpc.problem.status
+    assert mine[3].cost == pytest.approx(mpc.problem.value, rel=1e-6)   # OSQP precision
+    assert mine[3].iterations == mpc.problem.solver_stats.num_iters

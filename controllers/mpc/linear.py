@@ -446,13 +446,12 @@ class LinearMPCController(BaseController):
         action, fallback, slack = self._decide(status, prev, step)
         self._prediction = self._first_output(action)
         self.last_status = status
-        stats = self.mpc.problem.solver_stats if status in SOLVED else None
+        solved = self.mpc.solution if status in SOLVED else None
         entry = {"step": step, "status": status, "fallback": fallback, "slack": slack,
                  "solve_ms": solve_ms,
-                 "osqp_ms": 1e3 * stats.solve_time if stats and stats.solve_time else
-                 float("nan"),
-                 "iterations": stats.num_iters if stats else None,
-                 "cost": self.mpc.problem.value if status in SOLVED else float("nan")}
+                 "osqp_ms": 1e3 * solved.solve_s if solved else float("nan"),
+                 "iterations": solved.iterations if solved else None,
+                 "cost": solved.cost if solved else float("nan")}
         entry.update(self.source.estimates())
         entry["bias"] = self.bias.copy()
         self.log.append(entry)

@@ -10,13 +10,15 @@ and L2), input bounds and rate limits hard, and an optional soft flow-demand flo
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cvxpy as cp
 import numpy as np
 import osqp
+from cvxpy import settings as cvxpy_settings
 
-__all__ = ["MPCProblem", "build_mpc_problem", "solve", "SOLVED", "DEFAULT_SOLVER_OPTIONS"]
+__all__ = ["MPCProblem", "QPSolution", "build_mpc_problem", "solve", "SOLVED",
+           "DEFAULT_SOLVER_OPTIONS"]
 
 #: cvxpy statuses whose solution is used.
 SOLVED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
@@ -27,6 +29,28 @@ SOLVED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 DEFAULT_SOLVER_OPTIONS = {"eps_abs": 1e-4, "eps_rel": 1e-4, "max_iter": 20000,
                           "polishing" if int(osqp.__version__.split(".")[0]) >= 1
                           else "polish": False}
+
+
+@dataclass(frozen=True)
+class QPSolution:
+    """What the last :func:`solve` of an :class:`MPCProblem` gave.
+
+    Attributes
+    ----------
+    status : str
+        cvxpy's status name (``"optimal"``, ``"user_limit"``, ...) or ``"solver_error: ..."``.
+    cost : float
+        The optimal cost, OSQP's objective plus cvxpy's constant (NaN without a solution).
+    solve_s : float
+        OSQP's own solve time, s (NaN when it did not run).
+    iterations : int or None
+        OSQP's iterations.
+    """
+
+    status: str
+    cost: float = float("nan")
+    solve_s: float = float("nan")
+    iterations: int | None = None
 
 
 @dataclass
@@ -55,6 +79,12 @@ class MPCProblem:
     U: cp.Variable
     S: cp.Variable | None
     Y: cp.Expression
+    #: The last :func:`solve`'s outcome.
+    solution: QPSolution | None = None
+    #: This problem's OSQP solver and the data it holds, as cvxpy's OSQP interface keeps them.
+    solver_cache: dict = field(default_factory=dict)
+    #: ``problem.variables()``, listed once.
+    variables: list = field(default_factory=list)
 
 
 def build_mpc_problem(nx, nu, ny, horizon, *, end_of_step, matrices=None, u_bounds=None,
@@ -225,12 +255,20 @@ def _root(M):
 
 
 def solve(mpc: MPCProblem, *, warm_start: bool = True, solver_options=None) -> str:
-    """Solve the QP with OSQP; cvxpy's status, or ``"solver_error: ..."`` when OSQP raises.
+    """Solve the QP with OSQP; cvxpy's status, or ``"solver_error: ..."`` when OSQP fails.
+
+    The steps of ``problem.solve(solver=cp.OSQP)`` that a controller needs, and only those:
+    cvxpy maps the parameters into OSQP's data (``get_problem_data``: the DPP map, built once),
+    its OSQP interface updates and warm-starts this problem's solver (``solve_via_data``) and
+    the solving chain maps OSQP's solution back to the variables. What ``problem.solve`` adds
+    besides (dual values saved on every constraint, the objective evaluated again, solver
+    statistics, a warning for an inaccurate solution) took a third of each warm solve and is
+    skipped; the numbers are the same as ``problem.solve``'s (tested).
 
     Parameters
     ----------
     mpc : MPCProblem
-        The problem, its parameters set.
+        The problem, its parameters set. Its outcome is also in ``mpc.solution``.
     warm_start : bool, optional
         Start OSQP from the previous solution (default True).
     solver_options : dict, optional
@@ -239,12 +277,32 @@ def solve(mpc: MPCProblem, *, warm_start: bool = True, solver_options=None) -> s
     Returns
     -------
     str
-        The solution is usable when the status is in :data:`SOLVED`.
+        The solution is usable when the status is in :data:`SOLVED`; the variables' values
+        are then set.
     """
     options = dict(DEFAULT_SOLVER_OPTIONS)
     options.update(solver_options or {})
+    problem = mpc.problem
     try:
-        mpc.problem.solve(solver=cp.OSQP, warm_start=bool(warm_start), **options)
+        data, chain, inverse_data = problem.get_problem_data(cp.OSQP)
+        raw = chain.solver.solve_via_data(data, bool(warm_start), False, options,
+                                          solver_cache=mpc.solver_cache)
+        solution = chain.invert(raw, inverse_data)
     except cp.error.SolverError as exc:
-        return f"solver_error: {exc}"
-    return str(mpc.problem.status)
+        mpc.solution = QPSolution(f"solver_error: {exc}")
+        return mpc.solution.status
+    status = solution.status
+    if status in cvxpy_settings.ERROR:
+        mpc.solution = QPSolution(f"solver_error: Solver 'OSQP' failed (status {status!r})")
+        return mpc.solution.status
+    present = status in cvxpy_settings.SOLUTION_PRESENT
+    if not mpc.variables:
+        mpc.variables = problem.variables()
+    for variable in mpc.variables:
+        variable.save_value(solution.primal_vars[variable.id] if present else None)
+    info = getattr(raw, "info", None)
+    mpc.solution = QPSolution(
+        str(status), float(solution.opt_val) if present else float("nan"),
+        float(getattr(info, "run_time", float("nan"))),
+        int(info.iter) if info is not None else None)
+    return mpc.solution.status

@@ -223,27 +223,41 @@ def test_seeded_seeds_and_restores_only_the_generators_the_work_uses():
 
 def test_rollout_holds_blas_at_one_thread_and_restores_it():
     """Small linear algebra runs on one BLAS thread inside a rollout (a busy machine would
-    make every LQR decision wait for a second core); the caller's limits come back after."""
-    from threadpoolctl import threadpool_info
+    make every LQR decision wait for a second core); the caller's limits come back after.
+    Run in a fresh interpreter with BLAS's default threads (the tests' own process has one),
+    which is more than one on a machine of two or more cores."""
+    import json
+    import os
+    import subprocess
+    import sys
+    script = """
+import json
+import scipy.linalg
+from threadpoolctl import threadpool_info
+import toolkit
+from controllers.base import BaseController
 
-    import toolkit
-    from controllers.base import BaseController
-    from toolkit.threads import blas_threads
+def blas():
+    return sorted(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
 
-    def blas():
-        return sorted(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+seen = []
 
-    seen = []
+class Probe(BaseController):
+    name = "probe"
 
-    class Probe(BaseController):
-        name = "probe"
+    def act(self, obs, info):
+        seen.append(blas())
+        return self.spec.nominal_action
 
-        def act(self, obs, info):
-            seen.append(blas())
-            return self.spec.nominal_action
-
-    with blas_threads(2):
-        before = blas()
-        toolkit.rollout("datacenter", Probe(), toolkit.Scenario(days=0.25))
-        assert blas() == before
-    assert seen and all(counts == [1] * len(counts) for counts in seen)
+before = blas()
+toolkit.rollout("datacenter", Probe(), toolkit.Scenario(days=0.25))
+print(json.dumps({"before": before, "inside": seen, "after": blas()}))
+"""
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                         text=True, timeout=300, check=True)
+    counts = json.loads(out.stdout.strip().splitlines()[-1])
+    assert counts["before"] and max(counts["before"]) > 1, \
+        f"BLAS runs one thread by default here ({counts['before']}): the test needs 2+ cores"
+    assert counts["inside"] and all(c == [1] * len(c) for c in counts["inside"])
+    assert counts["after"] == counts["before"]

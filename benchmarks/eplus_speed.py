@@ -393,6 +393,8 @@ def diagnose(days: int, epw_gz: str, plain: tuple, api: tuple) -> None:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--days", type=int, default=365, help="simulated days (default 365)")
+    parser.add_argument("--results", action="store_true",
+                        help="write benchmarks/results/eplus_speed.json")
     parser.add_argument("--repeats", type=int, default=3, help="runs of each (default 3)")
     parser.add_argument("--profile", action="store_true",
                         help="also diagnose and cProfile (always done when the target fails)")
@@ -414,6 +416,12 @@ def main(argv=None):
     peak_after_plain = peak_rss_mib()
     api = timed("API  ", lambda: run_api(args.days), args.repeats)
     peak_after_api = peak_rss_mib()
+    # the same API run with the pipe's waits blocking at once (no polling first)
+    spin, child_process.SPIN_S = child_process.SPIN_S, 0.0
+    try:
+        blocking = timed("API, blocking waits", lambda: run_api(args.days), args.repeats)
+    finally:
+        child_process.SPIN_S = spin
     print(load_line())
 
     t_plain, t_api = statistics.median(plain[0]), statistics.median(api[0])
@@ -422,7 +430,8 @@ def main(argv=None):
     print()
     print(f"{'':<28}{'median s':>10}{'min s':>9}{'max s':>9}{'steps/s':>10}{'CPU s':>9}")
     for label, (walls, cpus) in (("plain EnergyPlus", plain),
-                                 ("gymnasium API (step loop)", api)):
+                                 ("gymnasium API (step loop)", api),
+                                 ("API, waits blocking at once", blocking)):
         med = statistics.median(walls)
         print(f"{label:<28}{med:>10.2f}{min(walls):>9.2f}{max(walls):>9.2f}"
               f"{steps / med:>10.0f}{statistics.median(cpus):>9.2f}")
@@ -432,9 +441,39 @@ def main(argv=None):
     print(f"memory: peak RSS {peak_after_plain:.1f} MiB after the plain runs, "
           f"{peak_after_api:.1f} MiB after the API runs (getrusage maxrss); "
           f"RSS now {rss_mib():.1f} MiB")
-    isolation(args, t_plain)
+    t_block, c_block = statistics.median(blocking[0]), statistics.median(blocking[1])
+    print(f"with the waits blocking at once (SPIN_S = 0): {t_block / t_plain:.2f} wall, "
+          f"{c_block / c_plain:.2f} on CPU time; polling for {1e3 * spin:g} ms first is "
+          f"{t_block / t_api:.2f}x faster in wall time")
+    fork, spawn_ms, trip = isolation(args, t_plain)
     ok = ratio <= TARGET_RATIO
     print(f"target (API / plain <= {TARGET_RATIO}, wall): {'PASS' if ok else 'FAIL'}")
+    if args.results:
+        from render_readme import write_results
+        rows = [[f"plain EnergyPlus, {args.days} days, median", f"{t_plain:.2f} s"],
+                ["the same days through the gymnasium API", f"{t_api:.2f} s"],
+                [f"ratio, same run (target ≤ {TARGET_RATIO}×: "
+                 f"{'met' if ok else 'not met'})", f"**{ratio:.2f}×**"],
+                ["CPU time, plain / API (both processes)", f"{c_plain:.1f} s / {c_api:.1f} s"],
+                ["the API with the pipe's waits blocking at once (`SPIN_S = 0`), same run",
+                 f"{t_block:.2f} s, {t_block / t_plain:.2f}×; CPU {c_block:.1f} s"],
+                ["starting the child process", f"{fork:.1f} ms by fork, {spawn_ms:.0f} ms by "
+                                               "spawn"],
+                ["the pipe's round trip, a step", f"{trip:.1f} µs"]]
+        command = "python benchmarks/eplus_speed.py --results" + (
+            f" --days {args.days}" if args.days != 365 else "") + (
+            f" --repeats {args.repeats}" if args.repeats != 3 else "")
+        path = write_results(
+            "eplus_speed", order=71, section="Speed",
+            title="EnergyPlus through the gymnasium API", command=command,
+            columns=["figure", "value"], rows=rows,
+            description="The official building, EnergyPlus in its child process:",
+            notes=(f"Each side polls the pipe for up to {1e3 * spin:g} ms before blocking "
+                   "(`plants.child_process.SPIN_S`): waking a blocked process costs about as "
+                   "much as EnergyPlus's step here. The polling costs CPU time, not wall "
+                   "time, while a core is free for each process; `toolkit` turns it off in "
+                   "rollouts' processes once they outnumber half the cores."))
+        print(f"wrote {path}")
     if args.profile or not ok:
         diagnose(args.days, epw_gz, plain, api)
 
@@ -456,6 +495,7 @@ def isolation(args, t_plain: float) -> None:
           f"{100 * 1e-6 * trip * steps / t_plain:.1f} % of the plain run "
           f"({1e6 * t_plain / steps:.0f} µs per step)")
     print(load_line())
+    return fork, spawn, trip
 
 
 if __name__ == "__main__":

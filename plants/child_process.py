@@ -9,6 +9,14 @@ The protocol is deliberately small: every message is one ``bytes`` object
 empty message asks the child to stop, and the child treats a closed pipe (its parent is gone)
 the same way, noting that it was orphaned so it can clean up after itself.
 
+Each side polls the pipe for up to :data:`SPIN_S` before it blocks: waking a blocked process
+costs about as much as EnergyPlus's whole 15-minute step on the 2-core development machine,
+and the other side usually answers within a millisecond. A month of the data center through
+the gymnasium API took 3.0–3.5 s blocking at once and 1.8–2.0 s with the millisecond's
+polling on both sides (EnergyPlus alone: 1.1 s; polling on one side only gained nothing).
+The polling spends at most that millisecond of CPU per message; set ``SPIN_S = 0`` on a
+machine whose cores other work needs more.
+
 Start method: ``fork`` on Linux, ``spawn`` elsewhere. Measured on the 2-core development
 machine (Python 3.11; ``benchmarks/eplus_speed.py`` prints it again): a forked child answers
 its first message after ~4 ms, a spawned one after ~0.25 s (a fresh interpreter importing
@@ -26,17 +34,32 @@ import multiprocessing
 import os
 import signal
 import sys
+import time
 import traceback
 from multiprocessing.connection import wait
 from typing import Callable
 
-__all__ = ["START_METHOD", "ProcessDied", "ParentLink", "ChildLink", "how_it_ended"]
+__all__ = ["START_METHOD", "SPIN_S", "ProcessDied", "ParentLink", "ChildLink",
+           "how_it_ended"]
 
 #: How the child is started (see the module's docstring for why).
 START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
 
 #: Message that asks the child to stop.
 STOP = b""
+
+#: How long a side polls the pipe before blocking on it, s (see the module's docstring);
+#: read at each wait, and inherited by a forked child.
+SPIN_S = 1e-3
+
+
+def _poll_briefly(conn) -> None:
+    """Poll ``conn`` for up to :data:`SPIN_S`, returning as soon as a message is there."""
+    if SPIN_S <= 0:
+        return
+    deadline = time.perf_counter() + SPIN_S
+    while not conn.poll(0) and time.perf_counter() < deadline:
+        pass
 
 
 class ProcessDied(RuntimeError):
@@ -123,6 +146,10 @@ class ParentLink:
         ProcessDied
             The child ended without a message (its message says how).
         """
+        try:
+            _poll_briefly(self.conn)
+        except (EOFError, OSError):
+            pass                        # a closed pipe: the wait below says why
         ready = wait([self.conn, self.process.sentinel], timeout)
         if not ready:
             raise TimeoutError(f"{self.name} did not answer within {timeout:g} s")
@@ -174,6 +201,7 @@ class ChildLink:
     def receive(self) -> bytes | None:
         """The parent's next message; None when it asks to stop or is gone."""
         try:
+            _poll_briefly(self.conn)
             message = self.conn.recv_bytes()
         except (EOFError, OSError):
             self.orphaned = True

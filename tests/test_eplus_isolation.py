@@ -254,3 +254,32 @@ def test_on_dask_energyplus_needs_non_daemonic_workers_and_says_so():
                     future.result()
             else:
                 assert np.isfinite(future.result())
+
+
+def _echo_late(link, delay):
+    """Child body: answer each message after ``delay`` s, until asked to stop."""
+    import time as _time
+    while (message := link.receive()) is not None:
+        _time.sleep(delay)
+        link.send(message + b"!")
+
+
+@pytest.mark.parametrize("spin, delay", [(1e-3, 0.0), (1e-3, 0.02), (0.0, 0.0)])
+def test_the_pipe_answers_whether_the_reply_comes_within_the_polling_or_after(
+        monkeypatch, spin, delay):
+    """Each side polls the pipe for up to SPIN_S before blocking: a reply inside that window
+    and one after it (a controller thinking longer) both arrive, and a timeout still holds."""
+    import time as _time
+    monkeypatch.setattr(child_process, "SPIN_S", spin)
+    link = child_process.ParentLink(_echo_late, (delay,), "echo")
+    link.start()
+    try:
+        for i in range(5):
+            link.send(b"m%d" % i)
+            assert link.receive(timeout=10) == b"m%d!" % i
+        t0 = _time.perf_counter()
+        with pytest.raises(TimeoutError):
+            link.receive(timeout=0.05)                  # nothing was sent: nothing comes
+        assert _time.perf_counter() - t0 < 0.05 + spin + 1.0
+    finally:
+        link.close()

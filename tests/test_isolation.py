@@ -125,3 +125,25 @@ def test_sigterm_ends_the_command_and_removes_energyplus_folders(tmp_path):
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(60) == 143
     assert list(tmp_path.glob("toolkit-*")) == []
+
+
+def _spin_setting(task):
+    from plants import child_process
+    return child_process.SPIN_S
+
+
+@pytest.mark.parametrize("jobs, tasks", [(1, 1), (os.cpu_count() or 1, 4)])
+def test_simulator_pipes_poll_only_while_cores_are_free(jobs, tasks):
+    """A rollout on EnergyPlus keeps its plant and the simulator's child busy in turn; their
+    brief polling of the pipe pays while a core is free for each, and is turned off in the
+    rollouts' processes once they outnumber half the cores."""
+    from plants import child_process
+    from toolkit.isolation import run_in_processes
+    seen = {}
+    run_in_processes(list(range(tasks)), _spin_setting, jobs,
+                     lambda i, outcome, error: seen.__setitem__(i, (outcome, error)),
+                     describe=str)
+    free = 2 * min(jobs, tasks) <= (os.cpu_count() or 1)
+    expected = child_process.SPIN_S if free else 0.0
+    assert child_process.SPIN_S > 0
+    assert seen == {i: (expected, None) for i in range(tasks)}

@@ -14,11 +14,13 @@ is why every rollout gets a fresh one rather than a reused worker.
 from __future__ import annotations
 
 import multiprocessing
+import os
 import time
 import traceback
 from multiprocessing.connection import wait
 from typing import Any, Callable
 
+from plants import child_process
 from plants.child_process import how_it_ended
 
 from .rollout import RolloutError
@@ -54,8 +56,15 @@ class _Ticker:
             self.pending = 0
 
 
-def _child(conn, work: Callable, task, ticks: bool) -> None:
-    """Body of a rollout's process: run ``work(task[, progress])`` and report what happened."""
+def _child(conn, work: Callable, task, ticks: bool, poll_pipes: bool = True) -> None:
+    """Body of a rollout's process: run ``work(task[, progress])`` and report what happened.
+
+    ``poll_pipes=False`` turns off a simulator child's brief polling of its pipe
+    (:data:`plants.child_process.SPIN_S`): with more rollouts than half the cores, polling
+    would take cores the other rollouts need.
+    """
+    if not poll_pipes:
+        child_process.SPIN_S = 0.0
     ticker = _Ticker(conn) if ticks else None
     try:
         outcome = work(task, ticker) if ticks else work(task)
@@ -106,6 +115,8 @@ def run_in_processes(tasks: list, work: Callable, jobs: int,
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
     context = multiprocessing.get_context()
+    # a rollout on a simulator in a process of its own keeps two processes busy in turn
+    poll_pipes = 2 * min(jobs, len(tasks)) <= (os.cpu_count() or 1)
     waiting = list(range(len(tasks)))[::-1]
     running: dict[int, tuple] = {}            # index -> (process, connection)
     try:
@@ -114,7 +125,8 @@ def run_in_processes(tasks: list, work: Callable, jobs: int,
                 i = waiting.pop()
                 receive, send = context.Pipe(duplex=False)
                 process = context.Process(target=_child, name=f"rollout-{i}",
-                                          args=(send, work, tasks[i], step_progress is not None))
+                                          args=(send, work, tasks[i], step_progress is not None,
+                                                poll_pipes))
                 # Not a daemon: a daemonic process may not start processes, and a plant may
                 # run its simulator in one (EnergyPlus does).
                 process.start()

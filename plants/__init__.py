@@ -7,6 +7,10 @@ Each plant is a :class:`gymnasium.Env` whose ``step`` is one control interval, w
 >>> plants.names()
 ['datacenter', 'single-zone', 'datacenter-eplus']
 >>> env = plants.make("datacenter", city="SF", days=7)
+
+They are also registered with gymnasium (:data:`GYMNASIUM_IDS`), so its ``make``, wrappers and
+checkers work on them: ``gymnasium.make("hvac-toolkit/DataCenter-v0", days=7)`` once
+``plants`` is imported, or ``gymnasium.make("plants:hvac-toolkit/DataCenter-v0")`` without.
 """
 from __future__ import annotations
 
@@ -17,7 +21,7 @@ from .checks import reject_unknown_options
 from .spec import PlantModel, PlantSpec, Transition
 
 __all__ = ["names", "make", "plant_class", "plant_options", "PlantSpec", "PlantModel",
-           "Transition"]
+           "Transition", "GYMNASIUM_IDS"]
 
 # name -> "module:class"; a new plant is one module plus one line here.
 _REGISTRY = {
@@ -61,3 +65,19 @@ def make(name: str, **options):
     """
     reject_unknown_options(f"plant {name!r}", options, plant_options(name))
     return plant_class(name)(**options)
+
+
+#: The gymnasium id of each registered plant (the episode ends itself: no ``TimeLimit``).
+GYMNASIUM_IDS = {"datacenter": "hvac-toolkit/DataCenter-v0",
+                 "single-zone": "hvac-toolkit/SingleZone-v0",
+                 "datacenter-eplus": "hvac-toolkit/DataCenterEnergyPlus-v0"}
+
+
+def _register_with_gymnasium() -> None:
+    import gymnasium
+    for name, env_id in GYMNASIUM_IDS.items():
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point=_REGISTRY[name])
+
+
+_register_with_gymnasium()

@@ -15,6 +15,7 @@ import gymnasium as gym
 import numpy as np
 
 from . import checks
+from .reward import RewardTerms
 from .spec import PlantModel, PlantSpec
 
 __all__ = ["PlantEnv", "StatePlant"]
@@ -180,6 +181,19 @@ class PlantEnv(gym.Env):
         self._k += 1
         self._last_action = applied
         obs = self._checked(obs, f"step {self._k - 1}")
+        # The reward's two parts, from the observation (what the plants' reward reads).
+        terms = self.__dict__.get("_reward_terms")
+        if terms is None:
+            spec = self.plant_spec
+            terms = self._reward_terms = (RewardTerms.from_spec(spec),
+                                          [spec.obs_index(n) for n in spec.comfort_band],
+                                          [spec.obs_index(n) for n in spec.power_observations])
+        reward_terms, temps, powers = terms
+        total = 0.0
+        for i in powers:
+            total += obs[i]
+        extra["comfort_term"], extra["energy_term"] = reward_terms.terms(
+            [obs[i] for i in temps], total)
         truncated = self._k >= self.n_steps
         return obs, float(reward), False, truncated, self._info(extra)
 

@@ -112,6 +112,26 @@ class RewardTerms:
                 - self.lambda_band * outside
         return r - self.lambda_power * total_power
 
+    def terms(self, temps, total_power: float) -> tuple[float, float]:
+        """The reward of one step in its two parts, ``(comfort_term, energy_term)``: the
+        comfort bonus less the band penalty, and ``-λP·P``; :meth:`value` is their sum (to the
+        last bit). The names are Sinergym's (``info["comfort_term"]``,
+        ``info["energy_term"]``).
+
+        Parameters
+        ----------
+        temps : sequence of float
+            The comfort observations, in the order of :attr:`temperatures`.
+        total_power : float
+            Sum of the power observations over the step, W.
+        """
+        comfort = 0.0
+        for t, target, lo, hi in zip(temps, self.targets, self.low, self.high):
+            outside = lo - t if t < lo else (t - hi if t > hi else 0.0)
+            comfort += self.comfort_bonus * math.exp(-self.lambda_t * (t - target) ** 2) \
+                - self.lambda_band * outside
+        return comfort, -(self.lambda_power * total_power)
+
     def evaluate(self, obs: torch.Tensor):
         """Reward and band violation (K) of observations ``obs`` (..., n_obs) in plant units."""
         # In-place passes over column slices: the planner calls this on K·H rows every

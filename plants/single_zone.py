@@ -398,7 +398,7 @@ class SingleZonePlant(StatePlant):
         nominal_action=tuple(float(v) for v in _U0),
         kpi_columns=("daily_avg_power_kw", "tvr", "energy_kwh", "hvac_energy_kwh",
                      "comfort_violation_kh", "clipped_steps", "decision_ms_mean",
-                     "decision_ms_p95", "train_env_steps"),
+                     "decision_ms_p95", "tdis_tot", "time_rat", "train_env_steps"),
         power_observations=("P_fan", "P_chw"),
         reference_power=None,
         control_loops=(("T3", "gpm", -1),),

@@ -13,6 +13,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from . import checks
+
 __all__ = ["PlantSpec", "PlantModel", "Transition", "FlowDemand", "PIDGains", "AdditiveLoad",
            "OBSERVATION_TIMINGS"]
 
@@ -189,6 +191,9 @@ class PlantSpec:
         The action a plant starts from (the previous action at ``t = 0``).
     kpi_columns : tuple of str
         Names of the KPI columns that make sense for this plant (see :mod:`toolkit.metrics`).
+    floor_area_m2 : float or None
+        Conditioned floor area, m², for KPIs per area (BOPTEST's ``ener_tot`` and
+        ``pele_tot``); None where the plant has no floor (the single zone's ODE).
     power_observations : tuple of str
         Observation names that are electric powers in W; their sum is the plant's total power.
     reference_power : str or None
@@ -267,6 +272,7 @@ class PlantSpec:
     comfort_target: Mapping[str, float] = field(default_factory=dict)
     nominal_action: tuple = ()
     kpi_columns: tuple = ()
+    floor_area_m2: float | None = None
     power_observations: tuple = ()
     reference_power: str | None = None
     control_loops: tuple = ()
@@ -345,6 +351,9 @@ class PlantSpec:
             for name in model.flows + model.setpoints:
                 self.action_index(name)
         object.__setattr__(self, "kpi_columns", tuple(self.kpi_columns))
+        if self.floor_area_m2 is not None:
+            object.__setattr__(self, "floor_area_m2",
+                               checks.number(self.floor_area_m2, "floor_area_m2", strict=True))
         object.__setattr__(self, "power_observations", tuple(self.power_observations))
         self._check_controller_facts()
 

@@ -12,10 +12,10 @@ import pytest
 import plants
 import toolkit
 from controllers.base import BaseController
+from toolkit.metrics import TIMING_COLUMNS
 from toolkit.store import ResultStore
 
 DAY = {"city": "SF", "days": 1}
-TIMING_COLUMNS = ["wall_s", "decision_ms_mean", "decision_ms_p95"]
 
 
 class RaisesAt(BaseController):
@@ -45,8 +45,8 @@ class DiesOnce(BaseController):
 
 
 def assert_same_results(a, b):
-    pd.testing.assert_frame_equal(a.table.drop(columns=TIMING_COLUMNS),
-                                  b.table.drop(columns=TIMING_COLUMNS), check_exact=True)
+    pd.testing.assert_frame_equal(a.table.drop(columns=list(TIMING_COLUMNS), errors="ignore"),
+                                  b.table.drop(columns=list(TIMING_COLUMNS), errors="ignore"), check_exact=True)
     pd.testing.assert_frame_equal(a.trajectories.drop(columns="decision_ms"),
                                   b.trajectories.drop(columns="decision_ms"), check_exact=True)
 

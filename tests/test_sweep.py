@@ -13,10 +13,10 @@ import pytest
 
 import toolkit
 from toolkit import store as store_module
+from toolkit.metrics import TIMING_COLUMNS
 from toolkit.store import ResultStore, source_hash, task_key
 from toolkit.sweep import expand_grid, load_grid
 
-TIMING_COLUMNS = ["wall_s", "decision_ms_mean", "decision_ms_p95"]
 DAY = {"city": "SF", "days": 1}
 GRID = {"controllers": ["rule-based", {"name": "pid", "grid": {"kp": [0.3, 0.6]}}],
         "scenarios": [DAY], "seeds": [0, 1]}
@@ -24,8 +24,8 @@ GRID = {"controllers": ["rule-based", {"name": "pid", "grid": {"kp": [0.3, 0.6]}
 
 def assert_same_results(a, b):
     """Equal KPIs and trajectories, bit for bit, apart from wall-clock timings."""
-    pd.testing.assert_frame_equal(a.table.drop(columns=TIMING_COLUMNS),
-                                  b.table.drop(columns=TIMING_COLUMNS), check_exact=True)
+    pd.testing.assert_frame_equal(a.table.drop(columns=list(TIMING_COLUMNS), errors="ignore"),
+                                  b.table.drop(columns=list(TIMING_COLUMNS), errors="ignore"), check_exact=True)
     pd.testing.assert_frame_equal(a.trajectories.drop(columns="decision_ms"),
                                   b.trajectories.drop(columns="decision_ms"), check_exact=True)
 

@@ -185,8 +185,8 @@ def test_compare_on_a_process_pool_equals_the_sequential_run():
     seq = toolkit.compare(**kwargs)
     with ProcessPoolExecutor(2) as pool:
         par = toolkit.compare(**kwargs, executor=pool)
-    cols = [c for c in seq.table.columns if c not in ("wall_s", "decision_ms_mean",
-                                                       "decision_ms_p95")]
+    from toolkit.metrics import TIMING_COLUMNS
+    cols = [c for c in seq.table.columns if c not in TIMING_COLUMNS]
     pd.testing.assert_frame_equal(seq.table[cols], par.table[cols])
 
 

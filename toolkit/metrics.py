@@ -103,7 +103,12 @@ def comfort_violation_kh(traj: pd.DataFrame, spec: PlantSpec) -> float:
 
 
 def pue(traj: pd.DataFrame, spec: PlantSpec) -> float:
-    """Power usage effectiveness: total energy over reference (IT) energy, -."""
+    """Power usage effectiveness: total energy over reference (IT) energy, -.
+
+    The data center's reference is ``P_ite``, EnergyPlus's whole-building demand less HVAC:
+    the servers with their UPS losses *and the lights*, which a strict PUE would count as
+    facility power.
+    """
     if spec.reference_power is None:
         return float("nan")
     return float(total_power_w(traj, spec).sum() / traj[spec.reference_power].sum())
@@ -202,6 +207,48 @@ def mean_reward(traj: pd.DataFrame, spec: PlantSpec | None = None) -> float:
     return float(traj["reward"].mean())
 
 
+# ------------------------------------------------------------------- BOPTEST's names
+# Blum et al., "Building optimization testing framework (BOPTEST) for simulation-based
+# benchmarking of control strategies in buildings", J. Building Performance Simulation 14(5),
+# 2021, §3.3: thermal discomfort per zone, HVAC energy and peak HVAC demand per floor area,
+# and the controller's computation time over the control step.
+def tdis_tot(traj: pd.DataFrame, spec: PlantSpec) -> float:
+    """BOPTEST's thermal discomfort: degree-hours outside the band, *averaged* over zones
+    ((temperature unit)·h per zone; :func:`comfort_violation_kh` sums them)."""
+    return comfort_violation_kh(traj, spec) / max(len(spec.comfort_band), 1)
+
+
+def _per_floor_area(spec: PlantSpec, what: str) -> float:
+    if spec.floor_area_m2 is None:
+        raise ValueError(f"{what} needs the plant's floor area; plant {spec.name!r} declares "
+                         "none (PlantSpec.floor_area_m2)")
+    return spec.floor_area_m2
+
+
+def ener_tot(traj: pd.DataFrame, spec: PlantSpec) -> float:
+    """BOPTEST's energy use: HVAC electric energy per floor area, kWh/m² (IT power is the
+    data center's load, not its HVAC, and is left out as BOPTEST leaves out plug loads)."""
+    return hvac_energy_kwh(traj, spec) / _per_floor_area(spec, "ener_tot")
+
+
+def pele_tot(traj: pd.DataFrame, spec: PlantSpec) -> float:
+    """BOPTEST's peak electrical demand: the largest control-step average of HVAC power per
+    floor area, kW/m²."""
+    cols = list(spec.hvac_power_observations)
+    peak_w = float(traj[cols].to_numpy(dtype=float).sum(axis=1).max())
+    return peak_w / 1000.0 / _per_floor_area(spec, "pele_tot")
+
+
+def time_rat(traj: pd.DataFrame, spec: PlantSpec) -> float:
+    """BOPTEST's computational time ratio: the controller's mean decision time over the
+    control interval, -."""
+    return float(traj["decision_ms"].mean()) / 1000.0 / spec.control_interval
+
+
+#: KPI columns that measure the machine's time, not the control: they differ between two runs
+#: of the same rollout.
+TIMING_COLUMNS = ("wall_s", "learn_s", "decision_ms_mean", "decision_ms_p95", "time_rat")
+
 KPI_FUNCTIONS = {
     "daily_avg_power_kw": daily_avg_power_kw,
     "tvr": tvr,
@@ -214,6 +261,10 @@ KPI_FUNCTIONS = {
     "clipped_steps": clipped_steps,
     "decision_ms_mean": decision_ms_mean,
     "decision_ms_p95": decision_ms_p95,
+    "tdis_tot": tdis_tot,
+    "ener_tot": ener_tot,
+    "pele_tot": pele_tot,
+    "time_rat": time_rat,
 }
 
 
@@ -265,7 +316,9 @@ def kpi_units(spec: PlantSpec, columns) -> dict:
              "decision_ms_p95": "ms", "learn_s": "s", "wall_s": "s", "steps": "steps",
              "train_env_steps": "steps", "mean_reward": "-",
              "learn_envelope_violation": "-", "learn_peak_temp": temperature,
-             "regret_vs_oracle": "%", "comfort_regret_kh": f"{degree}·h"}
+             "regret_vs_oracle": "%", "comfort_regret_kh": f"{degree}·h",
+             "tdis_tot": f"{degree}·h/zone", "ener_tot": "kWh/m²", "pele_tot": "kW/m²",
+             "time_rat": "-"}
     return {c: fixed.get(c, "-" if c.endswith("_deficit") else "") for c in columns}
 
 

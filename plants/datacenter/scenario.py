@@ -44,7 +44,11 @@ DATACENTER_SPEC = PlantSpec(
     kpi_columns=("daily_avg_power_kw", "tvr", "energy_kwh", "hvac_energy_kwh",
                  "comfort_violation_kh", "pue", "ite_air_deficit", "ITE_air_west_deficit",
                  "ITE_air_east_deficit", "ite_air_deficit_kgs",
-                 "clipped_steps", "decision_ms_mean", "decision_ms_p95", "train_env_steps"),
+                 "clipped_steps", "decision_ms_mean", "decision_ms_p95", "tdis_tot",
+                 "ener_tot", "pele_tot", "time_rat", "train_env_steps"),
+    # the two rooms of the official example: West 15.24 m × 15.24 m, East 17.0 m × 15.24 m
+    # (plants/datacenter/building.py, _geometry; the plenums below them are not floor)
+    floor_area_m2=15.24 * 15.24 + 17.0 * 15.24,
     power_observations=("P_ite", "P_hvac"),
     reference_power="P_ite",
     control_loops=(("T_west", "TS_west", 1), ("T_east", "TS_east", 1)),

@@ -11,8 +11,9 @@ controlled temperature inside an *envelope* (default: the plant's ``allowable_ba
 class A1 allowable 15–32 °C inlet range on the data center):
 
 - Each zone's headroom to either envelope edge is taken at the last observation and at its
-  linear extrapolation ``lookahead_s`` ahead (15 min: the data center's zones settle within
-  one 15-min step, so the trend is what the next step brings).
+  linear extrapolation ``lookahead_s`` ahead (15 min: one step of the data center, whose
+  zone air moves with time constants of about 35 min, so the trend of the last step goes on
+  through the next).
 - Within ``2·margin`` of an edge the excitation that pushes the zone *towards that edge* is
   pulled back towards PID's action: multiplied by ``clip((d - margin) / margin, 0, 1)``, so it
   is gone at ``margin`` from the edge (counted in :attr:`guard_steps`). Excitation that pushes
@@ -113,7 +114,8 @@ class SafeExplorationController(BaseController):
         Options of the stabilising :class:`~controllers.pid.PIDController`.
     lookahead_s : float
         How far ahead the guard extrapolates each zone's trend, s (900: one step of the data
-        center, whose zones settle within it; about the single zone's 14-min time constant).
+        center, whose zone air has time constants of about 35 min; about the single zone's
+        14-min time constant).
 
     Attributes
     ----------

@@ -31,7 +31,8 @@ import numpy as np
 
 from . import checks
 
-__all__ = ["CITIES", "FIELDS", "Weather", "load", "humidity_ratio", "saturation_pressure"]
+__all__ = ["CITIES", "FIELDS", "Weather", "load", "canonical_city", "humidity_ratio",
+           "saturation_pressure"]
 
 #: Short city name -> file name of the bundled TMY3 weather file (stored as ``<name>.gz``
 #: in ``plants/data``).
@@ -288,7 +289,8 @@ class Weather:
             raise ValueError(
                 f"the scenario (start day {start_day}, {n_steps * interval_s / 86400:g} days) "
                 f"is longer than the weather data ({self.n_days} days) in {self.path}; "
-                f"repeat the typical year with repeat_weather=True")
+                "repeat the typical year with repeat_weather=True (--repeat-weather on the "
+                "command line)")
         k = np.arange(n_steps + lookahead_steps, dtype=float)
         hours = (start_day * 86400.0 + (k + 1.0) * interval_s) / 3600.0 - 1.0
         i0 = np.floor(hours + 1e-9)         # an interval ending on the hour takes that record
@@ -338,23 +340,22 @@ def load(city: str | None = None, weather: str | os.PathLike | None = None) -> W
     """
     if (city is None) == (weather is None):
         raise ValueError("give exactly one of city= (one of "
-                         f"{_valid_city_names()}) or weather= (path of an EPW file)")
+                         f"{list(CITIES)}) or weather= (path of an EPW file; --city or "
+                         "--weather on the command line)")
     if city is not None:
         return _load_path(_bundled_path(city))
     path = Path(os.fspath(weather)).expanduser()
     if not path.is_file():
         hint = ""
-        if isinstance(weather, str) and _city_key(weather) is not None:
+        if isinstance(weather, str) and canonical_city(weather) is not None:
             hint = f"; to use the bundled weather of {weather!r} pass city={weather!r}"
         raise FileNotFoundError(f"weather file not found: {str(path)!r}{hint}")
     return _load_path(path)
 
 
-def _valid_city_names() -> list[str]:
-    return list(CITIES) + ["San Francisco"]
-
-
-def _city_key(city) -> str | None:
+def canonical_city(city) -> str | None:
+    """The key of :data:`CITIES` that ``city`` names (any case, or an alias such as
+    ``"San Francisco"``), or None."""
     if not isinstance(city, str):
         return None
     low = city.strip().lower()
@@ -365,10 +366,11 @@ def _city_key(city) -> str | None:
 
 
 def _bundled_path(city) -> Path:
-    key = _city_key(city)
+    key = canonical_city(city)
     if key is None:
-        raise ValueError(f"unknown city {city!r}; valid cities are {_valid_city_names()} "
-                         "(case-insensitive), or pass weather= with the path of an EPW file")
+        raise ValueError(f"unknown city {city!r}; valid cities are {list(CITIES)} "
+                         "(case-insensitive; 'San Francisco' also means SF), or an EPW file: "
+                         "weather= with its path (--weather on the command line)")
     res = resources.files(__package__ or "plants").joinpath("data", CITIES[key] + ".gz")
     path = Path(os.fspath(res)) if isinstance(res, os.PathLike) else None
     if path is None or not path.is_file():

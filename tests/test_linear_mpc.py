@@ -322,11 +322,19 @@ def test_arx_online_identification_after_warmup():
 # --------------------------------------------------------------------- bad input
 
 
-def test_unreachable_comfort_band_plays_the_slack_solution():
+def test_unreachable_comfort_band_plays_the_slack_solution(caplog):
     band = {"T_west": (10.0, 11.0), "T_east": (10.0, 11.0)}     # below any supply air
     ctrl = LinearMPCController(comfort_band=band, target={"T_west": 10.5, "T_east": 10.5})
-    with pytest.warns(RuntimeWarning, match="comfort band cannot be held"):
+    import logging
+    import warnings
+    with warnings.catch_warnings(record=True) as caught, \
+            caplog.at_level(logging.INFO, logger="controllers.mpc.linear"):
+        warnings.simplefilter("always")
         result = toolkit.rollout("datacenter", ctrl, toolkit.Scenario(days=0.25, **SF))
+    # an expected condition: logged once, counted, not a warning on every run
+    said = [r for r in caplog.records if "comfort band cannot always be held" in r.message]
+    assert len(said) == 1 and "fallback_counts" in said[0].message
+    assert not [w for w in caught if "comfort band" in str(w.message)]
     n = len(result.trajectory)
     assert ctrl.fallbacks == ctrl.fallback_counts["slack"] == n
     assert all(e["fallback"] == "slack" and e["slack"] > 5 for e in ctrl.log)

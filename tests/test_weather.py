@@ -410,3 +410,30 @@ def test_datacenter_runs_past_the_year_only_when_asked():
                                   jan.unwrapped.scenario.t_out[4:5 * 96])
     with pytest.raises(ValueError, match="repeat_weather must be True or False"):
         plants.make("datacenter", city="SF", repeat_weather=1)
+
+
+def test_messages_name_the_command_lines_flags_too():
+    with pytest.raises(ValueError, match=r"--weather on the command line"):
+        load(city="Paris")
+    env_days = 400
+    import plants
+    with pytest.raises(ValueError, match=r"--repeat-weather"):
+        plants.make("datacenter", days=env_days)
+
+
+def test_a_scenario_spells_a_bundled_city_one_way():
+    import toolkit
+    assert toolkit.Scenario(city="sf").city == "SF"
+    assert toolkit.Scenario(city="San Francisco").name == toolkit.Scenario(city="SF").name
+    assert toolkit.Scenario(city="Paris").city == "Paris"     # refused when the plant loads it
+
+
+def test_the_command_line_names_the_data_centers_city_and_repeats_weather_on_request():
+    from toolkit.cli import _scenarios, build_parser
+    args = build_parser().parse_args(["compare", "--plant", "datacenter-eplus",
+                                      "--repeat-weather", "--days", "2"])
+    (scenario,) = _scenarios(args)
+    assert scenario.city == "SF" and scenario.name.startswith("SF ")   # not "default"
+    assert scenario.plant_options == {"repeat_weather": True}
+    args = build_parser().parse_args(["compare", "--city", "sf,chicago"])
+    assert [s.city for s in _scenarios(args)] == ["SF", "Chicago"]

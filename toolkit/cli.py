@@ -54,6 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
                       help="data center: the servers' power and air curve, 'example' (the "
                       "EnergyPlus example's, the default) or 'measured' (see "
                       "plants.datacenter.ite)")
+    cmp_.add_argument("--repeat-weather", action="store_true",
+                      help="data center: let an episode run past the end of the weather "
+                      "file by repeating its typical year (multi-year studies)")
     cmp_.add_argument("--air-starvation", default=None,
                       help="embedded data center: 'ignore' (default, as EnergyPlus) or "
                       "'recirculate' (air the servers lack is zone air)")
@@ -115,11 +118,13 @@ def _scenarios(args):
     cities = [None]
     if args.city:
         cities = [c.strip() for c in args.city.split(",") if c.strip()]
-    elif args.weather is None and args.plant == "datacenter":
-        cities = ["SF"]
+    elif args.weather is None and args.plant.startswith("datacenter"):
+        cities = ["SF"]             # the data center's default, named in the labels
     plant_options = {key: value for key, value in (("ite_curve", args.ite_curve),
                                                    ("air_starvation", args.air_starvation))
                      if value is not None}
+    if args.repeat_weather:
+        plant_options["repeat_weather"] = True
     return [Scenario(city=c, weather=args.weather, days=args.days, start_day=args.start_day,
                      seed=s, plant_options=plant_options) for c in cities for s in seeds]
 
@@ -222,7 +227,9 @@ def _compare(args) -> int:
                               progress=not args.no_progress, raise_on_error=False)
     _print_table(results)
     out = results.save(args.out)
-    print(f"\nwrote {out}/kpis.csv, {out}/trajectories.csv.gz and {out}/comparison.png")
+    failed = f" ({len(results.errors)} failed rollouts)" if results.errors else " (empty)"
+    print(f"\nwrote to {out}/: kpis.csv, trajectories.csv.gz, comparison.png, "
+          f"errors.json{failed}, specs.json and units.json")
     for key, message in results.errors.items():
         print(f"FAILED {key}: {message}", file=sys.stderr)
     return 1 if results.errors else 0

@@ -5,6 +5,7 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 from plants import checks
+from plants.weather import canonical_city
 
 __all__ = ["Scenario"]
 
@@ -48,6 +49,9 @@ class Scenario:
     def __post_init__(self):
         if self.city is not None and self.weather is not None:
             raise ValueError("a Scenario takes city or weather, not both")
+        if isinstance(self.city, str) and canonical_city(self.city):
+            # "sf" and "San Francisco" are SF: one spelling in labels and store keys
+            object.__setattr__(self, "city", canonical_city(self.city))
         if not (isinstance(self.days, (int, float)) and self.days > 0):
             raise ValueError(f"Scenario.days must be positive, got {self.days!r}")
         checks.count(self.start_day, "Scenario.start_day", minimum=0)

@@ -76,6 +76,7 @@ predicted excursion and solve time in ``log``. An uncontrollable linearisation i
 """
 from __future__ import annotations
 
+import logging
 import time
 import warnings
 
@@ -95,6 +96,8 @@ from .models import check_source, resolve_source
 from .qp import SOLVED, build_mpc_problem, solve
 
 __all__ = ["LinearMPCController"]
+
+logger = logging.getLogger(__name__)
 
 
 class LinearMPCController(BaseController):
@@ -507,10 +510,12 @@ class LinearMPCController(BaseController):
             slack = self._excursion()
             fallback = "slack" if slack > self.slack_tolerance else None
             if fallback and not self._warned_slack:
+                # An expected condition (a band the actuators cannot reach from here), not a
+                # fault: said once per episode, and counted in fallback_counts["slack"].
                 self._warned_slack = True
-                warnings.warn(f"controller {self.name!r}: at step {step} the comfort band "
-                              f"cannot be held (predicted excursion {slack:.3g}); playing the "
-                              "slack solution", RuntimeWarning, stacklevel=3)
+                logger.info("controller %r: from step %d the comfort band cannot always be "
+                            "held (predicted excursion %.3g); playing the slack solution, "
+                            "counted in fallback_counts['slack']", self.name, step, slack)
             action = self.plan[0]
         else:
             slack = float("nan")

@@ -210,6 +210,14 @@ def test_results_plot_save_and_load_roundtrip(tmp_path):
     res = toolkit.compare("datacenter", ["rule-based", "pid"], DAY, progress=False)
     fig = res.plot()
     assert len(fig.axes) == 4          # two zones, power, KPI bars
+    # words a reader takes in: the title names place and dates, the bars their KPI and unit
+    assert fig._suptitle.get_text().endswith("San Francisco, 1 January, seed 0")
+    legend = fig.legends[0]            # one legend for the time panels, outside them
+    assert [t.get_text() for t in legend.get_texts()][:2] == ["rule-based", "pid"]
+    bars = [t.get_text() for t in fig.axes[-1].get_legend().get_texts()]
+    assert bars[0].startswith("daily average power [kW]")
+    styles = [line.get_linestyle() for line in fig.axes[0].get_lines()]
+    assert len(set(styles)) == 2        # controllers differ in line style, not colour alone
     out = res.save(tmp_path / "run")
     for name in ("kpis.csv", "trajectories.csv.gz", "comparison.png"):
         assert (out / name).stat().st_size > 0
@@ -300,3 +308,15 @@ def test_cli_default_controllers_leave_out_those_a_plant_cannot_run():
     eplus = _default_controllers("datacenter-eplus")
     assert "linear-mpc" in eplus and "rule-based" in eplus
     assert "lqr" not in eplus and "nonlinear-mpc" not in eplus
+
+
+@pytest.mark.parametrize("label, words", [
+    ("SF d0+7 s0", "San Francisco, 1–7 January, seed 0"),
+    ("Chicago d58+3 s2", "Chicago, 28 February – 2 March, seed 2"),
+    ("Golden d0+2 train65 s0", "Golden, Colorado, 7–8 March after 65 days of learning, seed 0"),
+    ("default d0+6h s1", "the plant's default weather, 1 January, 6 hours, seed 1"),
+    ("my own label", "my own label"),
+])
+def test_a_scenario_label_reads_as_place_and_dates(label, words):
+    from toolkit.plot_text import scenario_in_words
+    assert scenario_in_words(label) == words

@@ -13,6 +13,7 @@ from plants.spec import PlantSpec
 from plants.spec_json import spec_from_json, spec_to_json
 
 from .metrics import add_regret, kpi_units
+from .plot_text import kpi_in_words, scenario_in_words
 from .trajectory import trajectory_units
 
 __all__ = ["Results"]
@@ -125,46 +126,62 @@ class Results:
         zones = list(spec.comfort_band)
         kpis = [k for k in kpis if k in self.table.columns]
         n_rows = len(zones) + 2
-        fig, axes = plt.subplots(n_rows, 1, figsize=(11, 2.4 * n_rows), squeeze=False)
+        fig, axes = plt.subplots(n_rows, 1, figsize=(11, 2.4 * n_rows + 0.6), squeeze=False)
         axes = axes[:, 0]
         controllers = list(dict.fromkeys(traj["controller"]))
-        colors = {c: f"C{i % 10}" for i, c in enumerate(controllers)}
+        # Colour and line style both change from one controller to the next, and earlier
+        # ones are drawn wider: controllers that act alike (lqr, lqr+kalman) stay visible.
+        styles = {c: dict(color=f"C{i % 10}", ls=("-", "--", ":", "-.")[i % 4],
+                          lw=1.6 - 0.8 * i / max(len(controllers) - 1, 1))
+                  for i, c in enumerate(controllers)}
         unit = dict(zip(spec.observation_names, spec.observation_units))
+        days = traj["time_s"] / 86400.0
         for ax, zone in zip(axes, zones):
             lo, hi = spec.comfort_band[zone]
             for c in controllers:
-                part = traj[traj["controller"] == c]
-                ax.plot(part["time_s"] / 86400.0, part[zone], color=colors[c], lw=1, label=c)
+                part = traj["controller"] == c
+                ax.plot(days[part], traj.loc[part, zone], label=c, **styles[c])
             ax.axhspan(lo, hi, color="green", alpha=0.1, label="comfort band")
             learning = traj[traj["phase"] == "train"] if "phase" in traj else traj.iloc[:0]
             if not learning.empty:
                 ax.axvspan(learning["time_s"].min() / 86400.0, learning["time_s"].max() / 86400.0,
                            color="grey", alpha=0.12, label="learning (not scored)")
             ax.set_ylabel(f"{zone} [{unit[zone]}]")
-        axes[0].legend(loc="upper right", fontsize=8, ncol=min(4, len(controllers) + 1))
-        axes[0].set_title(f"{spec.description} — {scenario}")
         ax = axes[len(zones)]
         for c in controllers:
-            part = traj[traj["controller"] == c]
-            total = part[list(spec.power_observations)].sum(axis=1) / 1000.0
-            ax.plot(part["time_s"] / 86400.0, total, color=colors[c], lw=1)
+            part = traj["controller"] == c
+            total = traj.loc[part, list(spec.power_observations)].sum(axis=1) / 1000.0
+            ax.plot(days[part], total, label=c, **styles[c])
         ax.set_ylabel("total power [kW]")
-        ax.set_xlabel("day of year")
+        ax.set_xlabel("day of the year")
+        # One legend for every time panel (same colours and styles), above them, off the data,
+        # under the title; heights in inches of the figure.
+        height = fig.get_figheight()
+        handles, labels = axes[0].get_legend_handles_labels()
+        legend_rows = -(-len(labels) // 5)
+        fig.suptitle(f"{spec.description}: {scenario_in_words(scenario)}",
+                     y=1.0 - 0.08 / height, va="top", fontsize=11)
+        fig.legend(handles, labels, loc="upper center", ncol=min(len(labels), 5), fontsize=8,
+                   frameon=False, bbox_to_anchor=(0.5, 1.0 - 0.4 / height))
         ax = axes[-1]
         rows = self.table[(self.table["plant"] == plant) & (self.table["scenario"] == scenario)]
         rows = rows.set_index("controller").reindex(controllers)
+        units = kpi_units(spec, kpis)
         x = np.arange(len(controllers))
         width = 0.8 / max(len(kpis), 1)
         for j, k in enumerate(kpis):
             values = rows[k].to_numpy(dtype=float)
             scale = np.nanmax(np.abs(values)) or 1.0
-            bars = ax.bar(x + j * width, values / scale, width, label=f"{k} (/{scale:.3g})")
+            bars = ax.bar(x + j * width, values / scale, width,
+                          label=f"{kpi_in_words(k, units.get(k, ''))}, bars relative to "
+                                f"the largest, {scale:.3g}")
             ax.bar_label(bars, labels=[f"{v:.3g}" for v in values], fontsize=7)
         ax.set_xticks(x + width * (len(kpis) - 1) / 2, controllers, fontsize=8)
-        ax.set_ylabel("relative to max")
+        ax.set_ylabel("share of the largest")
         ax.set_ylim(0, 1.25)
-        ax.legend(fontsize=8, loc="upper right", ncol=len(kpis))
-        fig.tight_layout()
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.18), ncol=1,
+                  frameon=False)
+        fig.tight_layout(rect=(0, 0, 1, 1.0 - (0.42 + 0.17 * legend_rows) / height))
         plt.close(fig)      # returned, not left open: a notebook shows it once
         return fig
 

@@ -1,7 +1,9 @@
-"""Every notebook under notebooks/ runs top to bottom in a fresh kernel.
+"""Every notebook under notebooks/ runs top to bottom in a fresh kernel, and is stored with the
+outputs of its current code.
 
-The notebooks are saved without outputs, so this is the only place their code is checked.
-``TOOLKIT_QUICK=1`` shortens their simulations to a few seconds.
+``TOOLKIT_QUICK=1`` shortens their simulations to a few seconds. The stored outputs come from
+``python notebooks/refresh_outputs.py`` (quick mode), which records a hash of the code cells:
+a cell edited without refreshing the outputs fails here.
 """
 from __future__ import annotations
 
@@ -16,6 +18,15 @@ kernelspec = pytest.importorskip("jupyter_client.kernelspec")
 NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 KERNEL = "python3"
+
+
+def _source_sha256(nb) -> str:
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("refresh_outputs",
+                                                  NOTEBOOK_DIR / "refresh_outputs.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.source_sha256(nb)
 
 
 def _images(nb) -> int:
@@ -39,8 +50,16 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
     # The kernel inherits os.environ, so this must be set before it starts.
     monkeypatch.setenv("TOOLKIT_QUICK", "1")
     nb = nbformat.read(path, as_version=4)
-    assert not any(cell.get("outputs") for cell in nb.cells if cell.cell_type == "code"), \
-        f"{path.name} is saved with outputs; clear them before committing"
+    stored = nb.metadata.get("toolkit", {}).get("source_sha256")
+    assert stored == _source_sha256(nb), \
+        f"{path.name}: its stored outputs are not of its current code; run " \
+        f"python notebooks/refresh_outputs.py {path.name}"
+    assert not [out for cell in nb.cells if cell.cell_type == "code"
+                for out in cell.get("outputs", []) if out.get("output_type") == "error"], \
+        f"{path.name} is stored with an error output"
+    for cell in nb.cells:                     # run from scratch, not on the stored outputs
+        if cell.cell_type == "code":
+            cell.outputs, cell.execution_count = [], None
 
     # The kernel's working directory is tmp_path, so whatever a notebook writes stays out of
     # the repository. A failing cell raises CellExecutionError with the cell and traceback.

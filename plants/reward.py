@@ -15,10 +15,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import torch
 
 from .spec import PlantSpec
+
+if TYPE_CHECKING:           # evaluate() works on tensors by their methods: no import here,
+    import torch            # so that the plants (and the command line) start without torch
 
 __all__ = ["RewardTerms"]
 

@@ -261,3 +261,15 @@ print(json.dumps({"before": before, "inside": seen, "after": blas()}))
         f"BLAS runs one thread by default here ({counts['before']}): the test needs 2+ cores"
     assert counts["inside"] and all(c == [1] * len(c) for c in counts["inside"])
     assert counts["after"] == counts["before"]
+
+
+def test_the_command_line_and_the_toolkit_start_without_torch():
+    """torch takes seconds to import: ``toolkit --help`` and ``import toolkit`` do without it
+    (the learners import it when they are built)."""
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-c",
+                          "import sys, toolkit, toolkit.cli, plants.datacenter; "
+                          "print('torch' in sys.modules)"],
+                         capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == "False"

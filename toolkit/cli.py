@@ -41,7 +41,10 @@ def build_parser() -> argparse.ArgumentParser:
                        "for several (default: SF for the data center, constant outdoor "
                        "conditions for the single zone)")
     where.add_argument("--weather", default=None, help="path to any EnergyPlus .epw file")
-    cmp_.add_argument("--days", type=float, default=7.0, help="scored days (default 7)")
+    cmp_.add_argument("--days", type=float, default=None,
+                      help="scored days (default 7 on the data center, 0.25 on the single "
+                      "zone, whose one-minute steps make a day of the default controllers "
+                      "take minutes)")
     cmp_.add_argument("--start-day", type=int, default=0,
                       help="day of the year to start, 0 = 1 January (default 0)")
     cmp_.add_argument("--seeds", default="0", type=_seed_list,
@@ -125,8 +128,45 @@ def _scenarios(args):
                      if value is not None}
     if args.repeat_weather:
         plant_options["repeat_weather"] = True
-    return [Scenario(city=c, weather=args.weather, days=args.days, start_day=args.start_day,
+    days = args.days if args.days is not None else _DEFAULT_DAYS.get(args.plant, 7.0)
+    return [Scenario(city=c, weather=args.weather, days=days, start_day=args.start_day,
                      seed=s, plant_options=plant_options) for c in cities for s in seeds]
+
+
+#: Scored days of ``toolkit compare`` without ``--days``, by plant.
+_DEFAULT_DAYS = {"single-zone": 0.25}
+
+#: Wall time per step of the default controllers, ms: one day of each on the embedded data
+#: center and an hour on the single zone, measured on the developers' 2-core machine
+#: (2026-12-21); EnergyPlus adds its own ~0.5 ms a step. Only for the projection printed
+#: before a long run.
+_MS_PER_STEP = {
+    "datacenter": {"rule-based": 1.2, "pid": 0.3, "lqr": 1.6, "lqr+kalman": 2.2,
+                   "linear-mpc": 11.0, "nonlinear-mpc": 65.0},
+    "single-zone": {"rule-based": 1.0, "pid": 1.3, "lqr": 4.0, "lqr+kalman": 3.0,
+                    "linear-mpc": 14.0, "nonlinear-mpc": 32.0},
+}
+
+
+def _projection(plant: str, names, scenarios, jobs: int) -> str | None:
+    """A line announcing a run projected to take more than a minute, or None."""
+    import plants
+    family = "single-zone" if plant == "single-zone" else "datacenter"
+    costs = _MS_PER_STEP[family]
+    interval = plants.plant_class(plant).plant_spec.control_interval
+    steps = sum(round((s.train_days + s.days) * 86400.0 / interval) for s in scenarios)
+    extra = 0.5 if plant == "datacenter-eplus" else 0.0
+    known = [n for n in names if n in costs]
+    seconds = sum(steps * (costs[n] + extra) / 1000.0 for n in known) / max(jobs, 1)
+    unknown = [n for n in names if n not in costs]
+    if seconds <= 60.0 and not unknown:
+        return None
+    what = f"about {seconds / 60.0:.0f} min" if seconds > 60.0 else "under a minute"
+    return (f"projected run time: {what} for {', '.join(known) or 'no known controller'} "
+            f"({steps} steps each, {jobs} at a time, on a 2-core machine like the "
+            "developers')" + (f"; {', '.join(unknown)}: not projected (learning "
+                              "controllers train first, see benchmarks/README.md)"
+                              if unknown else "") + "; --days and --controllers shorten it")
 
 
 def _print_table(results) -> None:
@@ -222,6 +262,9 @@ def _compare(args) -> int:
         names = _default_controllers(args.plant)
     else:
         names = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    projection = _projection(args.plant, names, scenarios, args.jobs)
+    if projection:
+        print(projection, file=sys.stderr, flush=True)
     # Every rollout in its own process, also with --jobs 1: one that crashes fails alone.
     results = toolkit.compare(args.plant, names, scenarios, jobs=args.jobs,
                               progress=not args.no_progress, raise_on_error=False)

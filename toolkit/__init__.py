@@ -10,6 +10,7 @@ from plants.actions import SafeActions, SafetyLayer, SafetyResult
 
 from .compare import CompareError, RolloutTask, compare, run_task
 from .crossvalidate import CrossValidation, crossvalidate
+from .estimation import estimate
 from .loop import Step, steps
 from .results import Results
 from .rollout import RolloutError, RolloutResult, build_plant, rollout
@@ -17,7 +18,7 @@ from .scenario import Scenario
 from .store import ResultStore
 from .sweep import Sweep, sweep
 
-__all__ = ["compare", "crossvalidate", "CrossValidation", "rollout", "steps", "Step",
+__all__ = ["compare", "crossvalidate", "CrossValidation", "estimate", "rollout", "steps", "Step",
            "Scenario", "Results", "SafetyLayer", "SafetyResult", "SafeActions", "RolloutResult",
            "RolloutError", "CompareError", "RolloutTask", "run_task", "build_plant", "sweep",
            "Sweep", "ResultStore"]

@@ -100,7 +100,8 @@ class RewardTerms:
                    comfort_bonus=float(comfort_bonus))
 
     def value(self, temps, total_power: float) -> float:
-        """The reward of one step from its zone temperatures and total power (W).
+        """The reward of one step from its zone temperatures and total power (W): the sum of
+        :meth:`terms`.
 
         Parameters
         ----------
@@ -109,18 +110,13 @@ class RewardTerms:
         total_power : float
             Sum of the power observations over the step, W.
         """
-        r = 0.0
-        for t, target, lo, hi in zip(temps, self.targets, self.low, self.high):
-            outside = lo - t if t < lo else (t - hi if t > hi else 0.0)
-            r += self.comfort_bonus * math.exp(-self.lambda_t * (t - target) ** 2) \
-                - self.lambda_band * outside
-        return r - self.lambda_power * total_power
+        comfort, energy = self.terms(temps, total_power)
+        return comfort + energy     # = comfort - λP·P, to the last bit
 
     def terms(self, temps, total_power: float) -> tuple[float, float]:
         """The reward of one step in its two parts, ``(comfort_term, energy_term)``: the
-        comfort bonus less the band penalty, and ``-λP·P``; :meth:`value` is their sum (to the
-        last bit). The names are Sinergym's (``info["comfort_term"]``,
-        ``info["energy_term"]``).
+        comfort bonus less the band penalty, and ``-λP·P``; :meth:`value` is their sum. The
+        names are Sinergym's (``info["comfort_term"]``, ``info["energy_term"]``).
 
         Parameters
         ----------

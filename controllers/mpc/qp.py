@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 
 import cvxpy as cp
 import numpy as np
-import osqp
 from cvxpy import settings as cvxpy_settings
 
 __all__ = ["MPCProblem", "QPSolution", "build_mpc_problem", "solve", "SOLVED",
@@ -27,8 +26,7 @@ SOLVED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 #: and 0.01 kg/s that matter (in scaled units), enough iterations for a cold solve, and no
 #: polishing (an extra factorisation per solve that these tolerances do not need).
 DEFAULT_SOLVER_OPTIONS = {"eps_abs": 1e-4, "eps_rel": 1e-4, "max_iter": 20000,
-                          "polishing" if int(osqp.__version__.split(".")[0]) >= 1
-                          else "polish": False}
+                          "polishing": False}
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,13 @@
-"""Results of a comparison: the KPI table, every trajectory, a plot, and saving/loading."""
+"""Results of a comparison: the KPI table, every trajectory, a plot, and saving/loading.
+
+Besides CSV (:meth:`Results.save`), results go to Parquet (:meth:`Results.to_parquet`, read
+back by :meth:`Results.load` or :meth:`Results.from_parquet`) and to an ``xarray.Dataset``
+(:meth:`Results.to_xarray`); both carry the unit of every column. They need the ``analysis``
+extra (pyarrow, xarray), imported only when called.
+"""
 from __future__ import annotations
 
+import importlib
 import json
 import warnings
 from pathlib import Path
@@ -19,6 +26,22 @@ from .trajectory import trajectory_units
 __all__ = ["Results"]
 
 ID_COLUMNS = ["plant", "scenario", "controller"]
+
+#: Parquet schema metadata key of the units, JSON ``{column: unit}``.
+PARQUET_UNITS_KEY = b"units"
+#: The key under which pandas keeps ``DataFrame.attrs`` in Parquet (``pandas.read_parquet``
+#: gives them back): the units go there too, as ``attrs["units"]``.
+_PANDAS_ATTRS_KEY = b"PANDAS_ATTRS"
+
+
+def _optional(module: str, what: str):
+    """``module``, imported now, or an ImportError naming the extra that installs it."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise ImportError(f"{what} needs {module.split('.')[0]}: pip install "
+                          "'hvac-control-toolkit[analysis]' (or pip install -e \".[analysis]\" "
+                          "in a checkout)") from exc
 
 
 class Results:
@@ -199,12 +222,7 @@ class Results:
         out.mkdir(parents=True, exist_ok=True)
         self.table.to_csv(out / "kpis.csv", index=False)
         self.trajectories.to_csv(out / "trajectories.csv.gz", index=False)
-        (out / "errors.json").write_text(json.dumps(
-            [{"plant": p, "scenario": s, "controller": c, "error": e}
-             for (p, s, c), e in self.errors.items()], indent=2))
-        (out / "specs.json").write_text(json.dumps(
-            {name: spec_to_json(spec) for name, spec in self.specs.items()}, indent=1,
-            ensure_ascii=False, allow_nan=False))
+        self._write_errors_and_specs(out)
         units = self.units() if not self.table.empty else {"kpis": {}, "trajectories": {}}
         (out / "units.json").write_text(json.dumps(units, indent=1, ensure_ascii=False))
         if not self.table.empty:
@@ -218,17 +236,38 @@ class Results:
         """Read results written by :meth:`save`, or every rollout of a sweep's store.
 
         A directory holding a :class:`~toolkit.store.ResultStore` (``toolkit-store.json``) is
-        read with :meth:`from_store`; otherwise it must hold what :meth:`save` wrote.
+        read with :meth:`from_store`, one holding ``kpis.parquet`` and no ``kpis.csv`` (what
+        :meth:`to_parquet` wrote) with :meth:`from_parquet`; otherwise it must hold what
+        :meth:`save` wrote.
         """
         src = Path(directory)
         from .store import is_store
         if is_store(src):
             return cls.from_store(src)
+        if not (src / "kpis.csv").exists() and (src / "kpis.parquet").exists():
+            return cls.from_parquet(src)
         if not (src / "kpis.csv").exists():
-            raise FileNotFoundError(f"{src} holds no saved results (kpis.csv missing)")
+            raise FileNotFoundError(f"{src} holds no saved results (kpis.csv or kpis.parquet "
+                                    "missing)")
         table = pd.read_csv(src / "kpis.csv")
         traj_path = src / "trajectories.csv.gz"
         trajectories = pd.read_csv(traj_path) if traj_path.exists() else pd.DataFrame()
+        return cls(table, trajectories, *cls._read_errors_and_specs(src))
+
+    def _write_errors_and_specs(self, out: Path) -> None:
+        """Write ``errors.json`` and ``specs.json`` into ``out`` (:meth:`save`,
+        :meth:`to_parquet`)."""
+        (out / "errors.json").write_text(json.dumps(
+            [{"plant": p, "scenario": s, "controller": c, "error": e}
+             for (p, s, c), e in self.errors.items()], indent=2))
+        (out / "specs.json").write_text(json.dumps(
+            {name: spec_to_json(spec) for name, spec in self.specs.items()}, indent=1,
+            ensure_ascii=False, allow_nan=False))
+
+    @staticmethod
+    def _read_errors_and_specs(src: Path) -> tuple[dict, dict]:
+        """``(errors, specs)`` from ``errors.json`` and ``specs.json`` in ``src``; empty for
+        a file that is absent."""
         errors = {}
         if (src / "errors.json").exists():
             for e in json.loads((src / "errors.json").read_text()):
@@ -237,7 +276,166 @@ class Results:
         if (src / "specs.json").exists():             # absent in results of older versions
             specs = {name: spec_from_json(data)
                      for name, data in json.loads((src / "specs.json").read_text()).items()}
-        return cls(table, trajectories, errors, specs)
+        return errors, specs
+
+    # --------------------------------------------------------------------- Parquet
+    def to_parquet(self, directory) -> Path:
+        """Write the KPI table and the trajectories as Parquet files, with their units.
+
+        Writes ``kpis.parquet`` and ``trajectories.parquet`` (pyarrow, snappy-compressed,
+        without the pandas index), and ``errors.json`` and ``specs.json`` as :meth:`save`
+        does. Each Parquet file's schema metadata holds the unit of each of its columns
+        (:meth:`units`) as JSON ``{column: unit}`` under the key ``units``, readable by any
+        Parquet reader; ``pandas.read_parquet`` also gives them as ``DataFrame.attrs["units"]``.
+        Read the directory back with :meth:`load` or :meth:`from_parquet`.
+
+        Parameters
+        ----------
+        directory : str or path
+            The directory to write into; created with its parents where missing. Files of
+            the same names in it are replaced.
+
+        Returns
+        -------
+        pathlib.Path
+            The directory.
+
+        Raises
+        ------
+        FileExistsError
+            When ``directory`` is an existing file.
+        ImportError
+            Without pyarrow (the ``analysis`` extra).
+
+        Examples
+        --------
+        >>> results.to_parquet("out")                                 # doctest: +SKIP
+        >>> pandas.read_parquet("out/kpis.parquet").attrs["units"]["energy_kwh"]  # doctest: +SKIP
+        'kWh'
+        """
+        pa = _optional("pyarrow", "Results.to_parquet")
+        pq = _optional("pyarrow.parquet", "Results.to_parquet")
+        out = Path(directory)
+        if out.exists() and not out.is_dir():
+            raise FileExistsError(f"{out} is a file; to_parquet writes a directory "
+                                  "(kpis.parquet, trajectories.parquet, errors.json, specs.json)")
+        units = self.units()
+        out.mkdir(parents=True, exist_ok=True)
+        for name, frame, frame_units in (("kpis", self.table, units["kpis"]),
+                                         ("trajectories", self.trajectories,
+                                          units["trajectories"])):
+            table = pa.Table.from_pandas(frame, preserve_index=False)
+            text = json.dumps(frame_units, ensure_ascii=False)
+            table = table.replace_schema_metadata({
+                **(table.schema.metadata or {}), PARQUET_UNITS_KEY: text.encode(),
+                _PANDAS_ATTRS_KEY: json.dumps({"units": frame_units},
+                                              ensure_ascii=False).encode()})
+            pq.write_table(table, out / f"{name}.parquet")
+        self._write_errors_and_specs(out)
+        return out
+
+    @classmethod
+    def from_parquet(cls, directory) -> "Results":
+        """Read results written by :meth:`to_parquet`.
+
+        Parameters
+        ----------
+        directory : str or path
+            A directory holding ``kpis.parquet`` (and usually ``trajectories.parquet``,
+            ``errors.json``, ``specs.json``; each one absent reads as empty).
+
+        Returns
+        -------
+        Results
+            Table and trajectories as they were written (same columns, dtypes and values),
+            with the errors and specs, so :meth:`units` gives the units that were stored. The
+            frames carry no ``attrs``.
+
+        Raises
+        ------
+        FileNotFoundError
+            When ``directory`` holds no ``kpis.parquet``.
+        ImportError
+            Without pyarrow (the ``analysis`` extra).
+        """
+        pq = _optional("pyarrow.parquet", "Results.from_parquet")
+        src = Path(directory)
+        if not (src / "kpis.parquet").is_file():
+            raise FileNotFoundError(f"{src} holds no Parquet results (kpis.parquet missing)")
+        def read(path):
+            frame = pq.read_table(path).to_pandas() if path.exists() else pd.DataFrame()
+            return pd.DataFrame() if frame.shape == (0, 0) else frame   # as it was written
+
+        table, trajectories = read(src / "kpis.parquet"), read(src / "trajectories.parquet")
+        return cls(table, trajectories, *cls._read_errors_and_specs(src))
+
+    # ---------------------------------------------------------------------- xarray
+    def to_xarray(self):
+        """The trajectories and the KPIs as one ``xarray.Dataset``, with units.
+
+        Dimensions: ``plant``, ``scenario``, ``controller`` (in the order they first appear
+        in the table), ``code_version`` too where the table has that column (results read
+        from a sweep's store), and ``step`` (the control step, 0 at the start of the
+        rollout, learning days included).
+
+        - Every trajectory column is a variable over all of them, NaN where a rollout has no
+          such step or column (a shorter scenario, another plant's signals, a failed
+          rollout); ``time_s`` (seconds from the start of the year) is a coordinate over the
+          same dimensions, for plotting against time.
+        - Every KPI column is a variable over the identifying dimensions only (no ``step``):
+          ``ds["energy_kwh"].sel(controller="pid")``. Tell the two kinds apart by their
+          dimensions: ``[v for v in ds.data_vars if "step" not in ds[v].dims]`` are the KPIs.
+
+        Every variable and the ``step`` and ``time_s`` coordinates carry ``attrs["units"]``,
+        the unit :meth:`units` gives (``"-"``: dimensionless, ``""``: none known, e.g. the
+        phase or a disturbance; units that differ between plants are joined by ``" | "``);
+        KPI variables also carry ``attrs["long_name"]`` (the words of the plot's bars), which
+        xarray's plots use in their labels.
+
+        Returns
+        -------
+        xarray.Dataset
+
+        Raises
+        ------
+        ValueError
+            When a KPI column has the name of a trajectory column, or two rows (or two steps)
+            share their identifying columns.
+        ImportError
+            Without xarray (the ``analysis`` extra).
+        """
+        xr = _optional("xarray", "Results.to_xarray")
+        ids = [c for c in (*ID_COLUMNS, "code_version") if c in self.table.columns]
+        units = self.units()
+        traj = self.trajectories
+        if not traj.empty:
+            missing = [c for c in ids + ["step"] if c not in traj.columns]
+            if missing:
+                raise ValueError(f"the trajectories lack the columns {missing}")
+            clash = sorted(set(self.table.columns).intersection(traj.columns) - set(ids))
+            if clash:
+                raise ValueError(f"KPI columns {clash} have the names of trajectory columns; "
+                                 "one Dataset cannot hold both (rename one)")
+        for what, frame, index in (("KPI table", self.table, ids),
+                                   ("trajectories", traj, ids + ["step"])):
+            if not frame.empty and frame.duplicated(index).any():
+                first = frame.loc[frame.duplicated(index), index].iloc[0].tolist()
+                raise ValueError(f"the {what} have several rows for {dict(zip(index, first))}")
+        order = {c: list(dict.fromkeys([*self.table[c], *(traj[c] if not traj.empty else [])]))
+                 for c in ids}
+        ds = xr.Dataset.from_dataframe(self.table.set_index(ids)).reindex(order)
+        for name in ds.data_vars:
+            ds[name].attrs.update(units=units["kpis"].get(name, ""),
+                                  long_name=kpi_in_words(name))
+        if not traj.empty:
+            steps = xr.Dataset.from_dataframe(traj.set_index(ids + ["step"])).reindex(order)
+            for name in steps.variables:
+                if name not in ids:
+                    steps[name].attrs["units"] = units["trajectories"].get(name, "")
+            if "time_s" in steps:
+                steps = steps.set_coords("time_s")
+            ds = steps.assign({name: ds[name] for name in ds.data_vars})
+        return ds
 
     @classmethod
     def from_store(cls, store, code_version: str | None = None,

@@ -80,6 +80,11 @@ class Controller(Protocol):
     needs_model : bool
         Optional. When False, :func:`toolkit.rollout` does not build the plant's casadi model
         for ``reset`` (it passes ``None``); objects without the attribute get the model.
+    fallback_counts : dict
+        Optional. ``{kind: steps}`` of the steps in which the controller fell back to a
+        substitute action (the linear MPC's ``"slack"``, ``"plan"``, ``"hold"``), counted
+        from ``reset`` on: :func:`toolkit.compare` reports the scored steps of each kind as
+        the KPI column ``fallback_<kind>_steps``.
     """
 
     name: str

@@ -344,6 +344,25 @@ def test_unreachable_comfort_band_plays_the_slack_solution(caplog):
     assert result.trajectory["TS_west"].iloc[-1] == pytest.approx(coldest, abs=1e-3)
 
 
+def test_slack_fallbacks_are_counted_in_the_kpi_table():
+    """Issue 16, item 5: the expected condition is a count in the table (scored steps only),
+    not a warning; a controller with no notion of fallback gets NaN, not 0."""
+    band = {"T_west": (10.0, 11.0), "T_east": (10.0, 11.0)}     # unreachable from step 0
+    ctrl = LinearMPCController(comfort_band=band, target={"T_west": 10.5, "T_east": 10.5},
+                               horizon=8)
+    scenario = toolkit.Scenario(days=2 / 24, train_days=1 / 24, **SF)    # 4 learning steps
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message=".*comfort band")     # counted, not warned
+        res = toolkit.compare("datacenter", {"mpc": ctrl, "pid": "pid"}, scenario,
+                              progress=False)
+    rows = res.table.set_index("controller")
+    assert rows.loc["mpc", "fallback_slack_steps"] == 8 == rows.loc["mpc", "steps"] - 4
+    assert rows.loc["mpc", "fallback_plan_steps"] == rows.loc["mpc", "fallback_hold_steps"] == 0
+    assert np.isnan(rows.loc["pid", ["fallback_slack_steps", "fallback_plan_steps",
+                                     "fallback_hold_steps"]].astype(float)).all()
+    assert res.units()["kpis"]["fallback_slack_steps"] == "steps"
+
+
 class _FlakyMPC(LinearMPCController):
     """Fails to converge (OSQP stopped after one iteration) at chosen steps."""
 

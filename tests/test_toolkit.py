@@ -89,6 +89,40 @@ class Broken:
         pass
 
 
+class CountsFallbacks:
+    """Holds the nominal action and counts every third step as a fallback of kind "hold"."""
+    name = "counts"
+
+    def __init__(self, bad=None):
+        self.bad = bad
+
+    def reset(self, spec, model, seed):
+        self.fallback_counts = {"hold": 0, "never": 0}
+        self.k, self.nominal = 0, spec.nominal_action
+
+    def act(self, obs, info):
+        if self.k % 3 == 0:
+            self.fallback_counts["hold"] += 1
+        if self.k == 5 and self.bad is not None:
+            self.fallback_counts["odd"] = self.bad
+        self.k += 1
+        return self.nominal
+
+    def observe(self, transition):
+        pass
+
+
+def test_a_rollout_reports_the_fallbacks_a_controller_counts_in_the_scored_steps():
+    scenario = toolkit.Scenario(city="SF", days=0.25, train_days=0.25)   # 24 + 24 steps
+    result = toolkit.rollout("datacenter", CountsFallbacks(), scenario)
+    assert result.fallback_counts == {"hold": 8, "never": 0}     # steps 24, 27, ..., 45
+    assert toolkit.rollout("datacenter", "pid", scenario).fallback_counts is None
+    for bad in (-1, 2.5, "many"):
+        with pytest.raises(toolkit.RolloutError, match="fallback_counts must map fallback "
+                                                       "kinds .* to counts of steps"):
+            toolkit.rollout("datacenter", CountsFallbacks(bad), scenario)
+
+
 def test_controller_failure_names_controller_and_step():
     with pytest.raises(toolkit.RolloutError, match=r"'broken'.*step 6.*ZeroDivisionError"):
         toolkit.rollout("datacenter", Broken(), DAY)

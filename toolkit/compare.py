@@ -89,7 +89,10 @@ def run_task(task: RolloutTask, progress=None) -> TaskOutcome:
     The plant's KPIs (:func:`toolkit.metrics.kpis`) come from the scored steps; ``learn_s``
     (time in ``observe``) from all steps, and ``learn_envelope_violation`` /
     ``learn_peak_temp`` (:func:`toolkit.metrics.learning_kpis`) from the learning steps (NaN
-    without learning days).
+    without learning days). A controller that counts its fallbacks (``fallback_counts``, see
+    :mod:`toolkit.rollout`) adds ``fallback_<kind>_steps`` columns, its scored steps of each
+    kind; in a table, controllers without such counts get NaN there (they have no such
+    notion: 0 would say they never fell back).
     """
     controller = task.build_controller()
     result = rollout(task.plant, controller, task.scenario, progress=progress, label=task.label)
@@ -107,6 +110,9 @@ def run_task(task: RolloutTask, progress=None) -> TaskOutcome:
     row.setdefault("learn_s", result.learn_s)
     row.update(metrics.learning_kpis(result.trajectory, result.spec))
     row.update(steps=len(result.trajectory), wall_s=result.wall_s)
+    # last, so the columns' place does not depend on which controller comes first
+    for kind, count in (result.fallback_counts or {}).items():
+        row[f"fallback_{kind}_steps"] = count
     traj = result.trajectory
     traj.insert(0, "controller", task.label)
     traj.insert(0, "scenario", result.scenario)

@@ -23,6 +23,10 @@ as BOPTEST's KPIs):
   the same for one pair; ``ite_air_deficit_kgs``: the mean shortfall over steps, summed over
   pairs (kg/s on the data center).
 - ``clipped_steps``: steps where the safety layer changed the requested action.
+- ``fallback_<kind>_steps`` (``fallback_slack_steps``): scored steps in which the controller
+  fell back, by kind, as it counted them (its ``fallback_counts``; the linear MPC's kinds
+  are ``slack``, ``plan`` and ``hold``), put in the table by :func:`toolkit.compare.run_task`;
+  NaN for controllers that keep no such counts.
 - ``decision_ms_mean``, ``decision_ms_p95``: controller ``act`` time, milliseconds.
 - (``learn_s``, the controller's ``observe`` time over the learning and scored periods, is
   timed by :func:`toolkit.rollout` and put in the table by :func:`toolkit.compare.run_task`.)
@@ -44,7 +48,8 @@ __all__ = ["total_power_w", "daily_avg_power_kw", "tvr", "energy_kwh", "hvac_ene
            "comfort_violation_kh", "pue", "ite_air_deficit", "ite_air_deficit_kgs",
            "flow_deficit_share", "clipped_steps", "decision_ms_mean",
            "decision_ms_p95", "envelope_violation", "peak_temp", "learning_kpis",
-           "mean_reward", "kpis", "kpi_units", "add_regret", "KPI_FUNCTIONS"]
+           "mean_reward", "kpis", "kpi_units", "is_fallback_column", "add_regret",
+           "KPI_FUNCTIONS"]
 
 
 def _day_index(traj: pd.DataFrame, spec: PlantSpec) -> np.ndarray:
@@ -319,7 +324,14 @@ def kpi_units(spec: PlantSpec, columns) -> dict:
              "regret_vs_oracle": "%", "comfort_regret_kh": f"{degree}·h",
              "tdis_tot": f"{degree}·h/zone", "ener_tot": "kWh/m²", "pele_tot": "kW/m²",
              "time_rat": "-"}
-    return {c: fixed.get(c, "-" if c.endswith("_deficit") else "") for c in columns}
+    return {c: fixed.get(c, "-" if c.endswith("_deficit") else
+                     "steps" if is_fallback_column(c) else "") for c in columns}
+
+
+def is_fallback_column(column: str) -> bool:
+    """Whether ``column`` is a ``fallback_<kind>_steps`` count of the KPI table."""
+    return (column.startswith("fallback_") and column.endswith("_steps")
+            and len(column) > len("fallback__steps"))
 
 
 def add_regret(table: pd.DataFrame) -> pd.DataFrame:

@@ -10,13 +10,16 @@ import re
 
 from plants.datacenter.scenario import Calendar
 
+from .metrics import is_fallback_column
+
 __all__ = ["CITY_NAMES", "KPI_NAMES", "scenario_in_words", "kpi_in_words"]
 
 #: The bundled cities as a reader names them.
 CITY_NAMES = {"SF": "San Francisco", "Golden": "Golden, Colorado", "Chicago": "Chicago",
               "Sterling": "Sterling, Virginia"}
 
-#: KPI columns in words (:mod:`toolkit.metrics`); the unit comes from ``kpi_units``.
+#: KPI columns in words (:mod:`toolkit.metrics`); the unit comes from ``kpi_units``. A
+#: controller's ``fallback_<kind>_steps`` read "steps on the '<kind>' fallback".
 KPI_NAMES = {
     "daily_avg_power_kw": "daily average power", "tvr": "temperature violation rate",
     "energy_kwh": "energy", "hvac_energy_kwh": "HVAC energy",
@@ -85,5 +88,8 @@ def kpi_in_words(column: str, unit: str = "") -> str:
     unit : str
         Its unit (:func:`toolkit.metrics.kpi_units`); ``"-"`` or empty: none shown.
     """
-    name = KPI_NAMES.get(column, column.replace("_", " "))
+    name = KPI_NAMES.get(column)
+    if name is None:
+        name = (f"steps on the {column[len('fallback_'):-len('_steps')]!r} fallback"
+                if is_fallback_column(column) else column.replace("_", " "))
     return f"{name} [{unit}]" if unit and unit != "-" else name

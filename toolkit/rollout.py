@@ -10,6 +10,14 @@ so its decision time (``decision_ms``, ``act`` only) and its learning time stay 
 learning time is a total, not a column, so trajectories stay reproducible apart from
 ``decision_ms``.
 
+A controller that falls back now and then (the linear MPC plays its slack solution when the
+comfort band cannot be held, or its last plan when the solver fails) may count those steps in
+a ``fallback_counts`` attribute, ``{kind: steps}``, kept from its ``reset`` on; the rollout
+reads it at the end of the learning period and at the end, and reports the scored period's
+counts (:attr:`RolloutResult.fallback_counts`), which :func:`toolkit.compare` puts in the
+KPI table as ``fallback_<kind>_steps``. Such expected conditions are counted there (and
+logged once by the controller) rather than warned about on every run.
+
 A rollout that runs longer than :data:`PROGRESS_LOG_S` logs its progress (step, share done,
 elapsed and remaining wall time) on the ``toolkit.rollout`` logger at INFO level, so a long
 rollout on a worker process shows in that worker's log. The time left is estimated from the
@@ -20,9 +28,10 @@ from __future__ import annotations
 
 import inspect
 import logging
+import numbers
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import pandas as pd
 
@@ -71,6 +80,10 @@ class RolloutResult:
     learn_s : float
         Wall time spent in the controller's ``observe`` (training and retraining), learning
         and scored periods together, s.
+    fallback_counts : dict or None
+        ``{kind: steps}``: scored steps in which the controller fell back, by kind, as its
+        ``fallback_counts`` attribute counted them (learning steps left out); None for a
+        controller without that attribute.
     """
 
     trajectory: pd.DataFrame
@@ -81,6 +94,7 @@ class RolloutResult:
     wall_s: float = 0.0
     meta: dict = field(default_factory=dict)
     learn_s: float = 0.0
+    fallback_counts: dict | None = None
 
 
 class TimeLeft:
@@ -124,6 +138,25 @@ class TimeLeft:
         (k0, t0), (k1, t1) = self._marks[0], self._marks[-1]
         pace = (t1 - t0) / max(k1 - k0, 1)
         return pace * (self.n_steps - k1)
+
+
+def _fallback_counts(controller, where: str) -> dict | None:
+    """A copy of ``controller.fallback_counts`` (``{kind: steps}``), checked; None without one.
+
+    Raises
+    ------
+    RolloutError
+        When the attribute is not a mapping of names (str) to counts (non-negative integers).
+    """
+    counts = getattr(controller, "fallback_counts", None)
+    if counts is None:
+        return None
+    if not isinstance(counts, Mapping) or not all(
+            isinstance(kind, str) and kind and isinstance(n, numbers.Integral)
+            and not isinstance(n, bool) and n >= 0 for kind, n in counts.items()):
+        raise RolloutError(f"{where}: fallback_counts must map fallback kinds (str) to counts "
+                           f"of steps (non-negative int), got {counts!r}")
+    return {kind: int(n) for kind, n in counts.items()}
 
 
 def build_plant(plant, scenario: Scenario):
@@ -219,6 +252,8 @@ def _rollout(plant, controller, scenario, progress, label) -> RolloutResult:
     train_steps = int(round(scenario.train_days * 86400.0 / spec.control_interval))
     time_left = TimeLeft(n, train_steps, round(86400.0 / spec.control_interval))
     time_left.mark(0, time.perf_counter())
+    # the controller's fallback counts when the scored period starts
+    counts_before = _fallback_counts(controller, where) if train_steps == 0 else None
     try:
         # the controller's thread request (mbrl: option threads), restored after
         with torch_threads(getattr(controller, "threads", None)):
@@ -227,6 +262,8 @@ def _rollout(plant, controller, scenario, progress, label) -> RolloutResult:
                 recorder.record(step)
                 learn_ns += step.observe_ns
                 k = step.k
+                if k + 1 == train_steps:
+                    counts_before = _fallback_counts(controller, where)
                 if (k + 1) % 96 == 0:
                     if progress is not None:
                         progress(96)
@@ -248,6 +285,10 @@ def _rollout(plant, controller, scenario, progress, label) -> RolloutResult:
     if wall >= log_every:
         logger.info("%s: finished %d steps in %.0f s", where, used, wall)
     traj = recorder.frame(env.start_day * 86400.0, train_steps)
+    counts = _fallback_counts(controller, where)
+    if counts is not None:
+        counts = {kind: n - (counts_before or {}).get(kind, 0) for kind, n in counts.items()}
     return RolloutResult(trajectory=traj, spec=spec, controller=name, scenario=scenario.name,
                          train_env_steps=int(getattr(controller, "train_env_steps", 0) or 0),
-                         wall_s=time.perf_counter() - start_wall, learn_s=learn_ns * 1e-9)
+                         wall_s=time.perf_counter() - start_wall, learn_s=learn_ns * 1e-9,
+                         fallback_counts=counts)

@@ -65,14 +65,16 @@ for the ARX model (it also enters the predicted output history, as a measured ou
 Bad input. The QP is always feasible (soft comfort, and the previous action satisfies the
 input constraints), so an unreachable comfort band gives the *slack solution*: the plan that
 leaves the band least. A step whose plan predicts leaving the true band by more than
-``slack_tolerance`` typical deviations counts as a fallback of kind ``"slack"`` (warned once
-per episode). When OSQP returns no solution (status other than optimal / optimal_inaccurate,
-or a solver error) the controller plays the last solved plan shifted by the steps since it was
-solved (``"plan"``), or holds the previous action when it has none (``"hold"``), and warns
-naming the solver status. The counts are in :attr:`LinearMPCController.fallbacks` and
-``fallback_counts``, the last status in ``last_status``, and every step's status, fallback,
-predicted excursion and solve time in ``log``. An uncontrollable linearisation is an error at
-``reset`` (naming the modes), as an unobservable one is (raised by the estimator).
+``slack_tolerance`` typical deviations counts as a fallback of kind ``"slack"`` (logged once
+per episode, at INFO level: an expected condition, not a fault). When OSQP returns no
+solution (status other than optimal / optimal_inaccurate, or a solver error) the controller
+plays the last solved plan shifted by the steps since it was solved (``"plan"``), or holds the
+previous action when it has none (``"hold"``), and warns naming the solver status. The counts
+are in :attr:`LinearMPCController.fallbacks` and ``fallback_counts`` (in the table of
+:func:`toolkit.compare` as ``fallback_slack_steps``, ``fallback_plan_steps`` and
+``fallback_hold_steps``), the last status in ``last_status``, and every step's status,
+fallback, predicted excursion and solve time in ``log``. An uncontrollable linearisation is an
+error at ``reset`` (naming the modes), as an unobservable one is (raised by the estimator).
 """
 from __future__ import annotations
 

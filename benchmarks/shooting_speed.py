@@ -1,13 +1,15 @@
-"""Decision latency of the random-shooting MPC on the LSTM-attention model (issue 5).
+"""Decision latency of the random-shooting MPC on the LSTM-attention model (issues 5 and 15).
 
 One decision = sample K sequences, form the clipped absolute actions, roll all of them
 through the model from one shared window, score and pick (``ShootingMPC.plan``). Measured at
-the paper's size, K = 8192, H = 5, W = 20, hidden 32, for three rollouts of
+the paper's size, K = 8192, H = 5, W = 20, hidden 32, for the rollouts of
 :meth:`controllers.neural.DynamicsModel.rollout`:
 
 - ``incremental`` (the default): exact; the LSTM runs over the shared history once per window
   start (one packed batch) and only the candidates' own steps are computed for all K —
-  H(H+1)/2 candidate LSTM steps per decision instead of H·W;
+  H(H+1)/2 candidate LSTM steps per decision instead of H·W. Two kernels: ``fused`` (the
+  default on a CPU: numba, blocks of 128 candidates in cache, one pass per step,
+  :mod:`controllers.neural.fused`) and ``torch`` (whole-tensor passes; any device);
 - ``full``: every whole window recomputed for every candidate at every horizon step (the
   reference; the speed-up is measured against it in the same run);
 - ``stateful``: one LSTM step per horizon step, the state carried past the window start (H
@@ -15,9 +17,11 @@ the paper's size, K = 8192, H = 5, W = 20, hidden 32, for three rollouts of
 
 Achieved GFLOP/s counts the LSTM (gate matmuls + cell), attention and head FLOPs of each
 rollout and is set against a plain ``torch.mm`` of two 2048² float32 matrices on the same
-threads. The weights are random: the cost does not depend on them. The rollout alone is also
-timed against the previous incremental implementation (kept below, :func:`legacy_rollout`),
-interleaved in the same run. Timings depend on what else the machine runs (with 2 threads on
+threads. The weights are random: the cost does not depend on them. The rollout alone is then
+timed for the two kernels on 2 threads and on 1, and for the previous incremental
+implementation (kept below, :func:`legacy_rollout`), all interleaved in the same run, with
+each one's largest deviation from the full-window reference. With a CUDA device the torch
+kernel is also timed there. Timings depend on what else the machine runs (with 2 threads on
 2 busy cores a single stalled thread can multiply a time); the script prints the load
 average at the start and the end.
 
@@ -25,6 +29,7 @@ Usage::
 
     python benchmarks/shooting_speed.py
     python benchmarks/shooting_speed.py --threads 1 --repeats 30
+    python benchmarks/shooting_speed.py --results     # also write results/shooting_speed.json
 """
 from __future__ import annotations
 
@@ -35,6 +40,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse          # noqa: E402
 import time              # noqa: E402
 
+import sys               # noqa: E402
+from pathlib import Path  # noqa: E402
+
 import numpy as np       # noqa: E402
 import torch             # noqa: E402
 
@@ -42,7 +50,8 @@ from controllers.neural import DynamicsModel, ShootingMPC, WindowDataset  # noqa
 from plants.datacenter import DataCenterPlant  # noqa: E402
 from toolkit.threads import torch_threads  # noqa: E402
 
-TARGET_MS = 25.0
+TARGET_MS = 12.0          # issue 15: the decision at the paper's size on 2 cores
+TARGET_SHARE = 0.30       # ... at ≥ 30 % of torch.mm's GFLOP/s in the same run
 
 
 def rollout_flops(method: str, K: int, H: int, W: int, n_in: int, nh: int, n_s: int) -> float:
@@ -222,75 +231,151 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--full-repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--results", action="store_true",
+                        help="write benchmarks/results/shooting_speed.json")
     args = parser.parse_args(argv)
     with torch_threads(args.threads):      # restored after: main() may run inside a process
         return measure(args)
 
 
-def measure(args) -> int:
-    """The measurements of :func:`main` for its parsed ``args``."""
+def _problem(args, device="cpu"):
+    """A random model at the requested size and one decision's window."""
     spec = DataCenterPlant.plant_spec
     rng = np.random.default_rng(0)
     n_s, n_a = spec.n_obs + spec.n_act, spec.n_act
     torch.manual_seed(0)
-    model = DynamicsModel(n_s, n_a, hidden=args.hidden, device="cpu")
+    model = DynamicsModel(n_s, n_a, hidden=args.hidden, device=device)
     scale = np.array([5, 2, 2, 1e4, 2e3, 3, 3, 2, 2])
     mean = np.array([15, 23, 23, 1e5, 5e3, 18, 18, 6, 6])
     states = rng.normal(size=(400, n_s)) * scale + mean
     actions = states[1:, spec.n_obs:]
     model.normalizer = WindowDataset([(states, actions)], window=args.window).normalizer()
     W = args.window
-    hist_s, hist_a, state = states[:W - 1], actions[:W - 1], states[W - 1]
-    prev = actions[W - 2]
+    window = (states[:W - 1], actions[:W - 1], states[W - 1], actions[W - 2])
+    return spec, model, window
+
+
+def interleaved_ms(functions: dict, repeats: int) -> dict:
+    """Median ms of each function, run in turns so that load hits all of them alike."""
+    for fn in functions.values():
+        fn()
+    times = {name: [] for name in functions}
+    for _ in range(repeats):
+        for name, fn in functions.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {name: 1e3 * float(np.median(v)) for name, v in times.items()}
+
+
+def measure(args) -> int:
+    """The measurements of :func:`main` for its parsed ``args``."""
+    spec, model, (hist_s, hist_a, state, prev) = _problem(args)
+    n_s, n_a, W = model.n_state, model.n_action, args.window
     load = os.getloadavg()
     print(f"shooting MPC decision latency: K={args.candidates} H={args.horizon} W={W} "
           f"hidden={args.hidden}, torch {torch.__version__}, {args.threads} thread(s), "
           f"{os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     peak = matmul_gflops()
     print(f"plain torch.mm 2048x2048 float32: {peak:.1f} GFLOP/s")
-    results = {}
-    for method in ("incremental", "stateful", "full"):
+    t0 = time.perf_counter()
+    ShootingMPC(model, spec, horizon=args.horizon, candidates=args.candidates, threads=None,
+                seed=0, kernel="fused").plan(hist_s, hist_a, state, prev)
+    print(f"first fused decision (numba compiles, or loads its on-disk cache): "
+          f"{time.perf_counter() - t0:.1f} s")
+    decisions = {}
+    rows = []
+    for label, method, kernel in (("incremental, fused", "incremental", "fused"),
+                                  ("incremental, torch kernel", "incremental", "torch"),
+                                  ("stateful", "stateful", "torch"),
+                                  ("full", "full", "torch")):
         mpc = ShootingMPC(model, spec, horizon=args.horizon, candidates=args.candidates,
-                          method=method, threads=None, seed=0)
+                          method=method, kernel=kernel if method == "incremental" else "auto",
+                          threads=None, seed=0)
         reps = args.full_repeats if method == "full" else args.repeats
         ms = median_ms(lambda: mpc.plan(hist_s, hist_a, state, prev), reps)
         flops = rollout_flops(method, args.candidates, args.horizon, W, n_s + n_a,
                               args.hidden, n_s)
         gflops = flops / (ms * 1e-3) / 1e9
-        results[method] = ms
-        print(f"  {method:<12s} median {ms:9.2f} ms/decision over {reps:3d} runs, "
+        decisions[label] = (ms, gflops)
+        rows.append([f"decision, {label}", ms, gflops, 100 * gflops / peak])
+        print(f"  {label:<26s} median {ms:9.2f} ms/decision over {reps:3d} runs, "
               f"{flops / 1e9:6.3f} GFLOP, {gflops:6.1f} GFLOP/s "
               f"({100 * gflops / peak:5.1f} % of torch.mm)")
-    print(f"speed-up of incremental over full-window recomputation: "
-          f"{results['full'] / results['incremental']:.1f}x "
-          f"(stateful approximation: {results['full'] / results['stateful']:.1f}x)")
-    # rollout alone, current vs previous implementation, interleaved so load hits both alike
+    fused_ms = decisions["incremental, fused"][0]
+    print(f"speed-up of the fused incremental decision over the torch kernel: "
+          f"{decisions['incremental, torch kernel'][0] / fused_ms:.2f}x; over full-window "
+          f"recomputation: {decisions['full'][0] / fused_ms:.1f}x")
+
+    # the rollout alone: kernels, thread counts and the previous implementation, interleaved
     mpc = ShootingMPC(model, spec, horizon=args.horizon, candidates=args.candidates,
                       threads=None, seed=1)
     cand = mpc.absolute_actions(mpc.sample(), prev)
     cols = mpc.action_columns
-    rollouts = {"current": lambda: model.rollout(hist_s, hist_a, state, cand,
-                                                 method="incremental", action_columns=cols),
-                "previous": lambda: legacy_rollout(model, hist_s, hist_a, state, cand, cols)}
-    dev = torch.max(torch.abs(rollouts["current"]() - rollouts["previous"]())
-                    / torch.as_tensor(model.normalizer.delta_std, dtype=torch.float32))
-    times = {name: [] for name in rollouts}
-    for _ in range(args.repeats):
-        for name, fn in rollouts.items():
-            t0 = time.perf_counter()
-            fn()
-            times[name].append(time.perf_counter() - t0)
-    med = {name: 1e3 * float(np.median(v)) for name, v in times.items()}
-    print(f"rollout alone (incremental, interleaved, {args.repeats} runs each): current "
-          f"{med['current']:.2f} ms, previous implementation {med['previous']:.2f} ms "
-          f"({med['previous'] / med['current']:.2f}x); max deviation {float(dev):.1e} "
-          f"(in state-change standard deviations); plan overhead outside the rollout "
-          f"≈ {results['incremental'] - med['current']:.2f} ms")
+
+    def run(kernel, threads=args.threads):
+        def fn():
+            with torch_threads(threads):
+                return model.rollout(hist_s, hist_a, state, cand, kernel=kernel,
+                                     action_columns=cols)
+        return fn
+
+    rollouts = {"fused": run("fused"), "fused, 1 thread": run("fused", 1),
+                "torch kernel": run("torch"), "torch kernel, 1 thread": run("torch", 1),
+                "previous implementation": lambda: legacy_rollout(model, hist_s, hist_a, state,
+                                                                  cand, cols)}
+    reference = model.rollout(hist_s, hist_a, state, cand, method="full", action_columns=cols)
+    scale = torch.as_tensor(model.normalizer.delta_std, dtype=torch.float32)
+    deviation = {name: float(torch.max(torch.abs(fn() - reference) / scale))
+                 for name, fn in rollouts.items()}
+    med = interleaved_ms(rollouts, args.repeats)
+    print(f"rollout alone (incremental, interleaved, {args.repeats} runs each; deviation from "
+          f"the full-window reference in state-change standard deviations):")
+    for name, ms in med.items():
+        ratio = ms / med["fused"]
+        print(f"  {name:<26s} {ms:8.2f} ms  ({ratio:5.2f}x the fused kernel's time)  "
+              f"max deviation {deviation[name]:.1e}")
+        rows.append([f"rollout alone, {name}", ms, "", "",])
+        rows[-1][2] = f"{ratio:.2f}x the fused kernel's time, deviation {deviation[name]:.1e}"
+    print(f"  two threads against one: fused {med['fused, 1 thread'] / med['fused']:.2f}x, "
+          f"torch kernel {med['torch kernel, 1 thread'] / med['torch kernel']:.2f}x")
+    cuda = None
+    if torch.cuda.is_available():
+        _, gpu_model, _ = _problem(args, device="cuda")
+        gpu = ShootingMPC(gpu_model, spec, horizon=args.horizon, candidates=args.candidates,
+                          threads=None, seed=0)
+        cuda = median_ms(lambda: (gpu.plan(hist_s, hist_a, state, prev),
+                                  torch.cuda.synchronize()), args.repeats)
+        print(f"  on {torch.cuda.get_device_name()}: decision (torch kernel) {cuda:.2f} ms")
+        rows.append([f"decision on {torch.cuda.get_device_name()}, torch kernel", cuda, "", ""])
+    else:
+        print("  no CUDA device here: the GPU figure is not measured")
     load = os.getloadavg()
     print(f"load average at the end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
-    ok = results["incremental"] <= TARGET_MS
-    print(f"{'PASS' if ok else 'FAIL'}: incremental median {results['incremental']:.2f} ms "
-          f"vs target {TARGET_MS:.0f} ms")
+    share = decisions["incremental, fused"][1] / peak
+    ok = fused_ms <= TARGET_MS and share >= TARGET_SHARE
+    print(f"{'PASS' if ok else 'FAIL'}: fused incremental decision {fused_ms:.2f} ms (target "
+          f"≤ {TARGET_MS:.0f} ms) at {100 * share:.0f} % of torch.mm (target ≥ "
+          f"{100 * TARGET_SHARE:.0f} %)")
+    if args.results:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from render_readme import write_results
+        write_results(
+            "shooting_speed", order=72, section="Speed", title="Random-shooting decision",
+            command="python benchmarks/shooting_speed.py --results"
+            + (f" --repeats {args.repeats}" if args.repeats != 20 else ""),
+            columns=["what", "median ms", "GFLOP/s or ratio", "% of torch.mm"],
+            rows=rows, formats={"median ms": ".2f", "GFLOP/s or ratio": ".1f",
+                                "% of torch.mm": ".1f"},
+            description=(f"K = {args.candidates}, H = {args.horizon}, W = {W}, hidden "
+                         f"{args.hidden}, {args.threads} threads; a plain `torch.mm` ran at "
+                         f"{peak:.0f} GFLOP/s in the same run. Ratios are of medians "
+                         "interleaved in the same run; deviations are from the full-window "
+                         "reference, in state-change standard deviations."),
+            notes=(f"Target (issue 15): ≤ {TARGET_MS:.0f} ms at ≥ {100 * TARGET_SHARE:.0f} % "
+                   f"of `torch.mm`: {'met' if ok else 'not met'}. "
+                   + ("" if cuda is not None else "No CUDA device on the measuring machine. ")
+                   + f"Load average at the end {load[0]:.2f}."))
     return 0 if ok else 1
 
 

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 import torch
 
-from controllers.neural import (DynamicsModel, ShootingMPC, WindowDataset, make_states, train)
+from controllers.neural import (DynamicsModel, ShootingMPC, WindowDataset, fused, make_states,
+                                train)
 from plants.datacenter import DataCenterPlant
 from toy_planning import BEST_Z, PREV, ToyModel
 
@@ -91,13 +92,14 @@ def _random_model(rng, hidden=32, readout="attention"):
 @pytest.mark.parametrize("horizon", [1, 5, 20])
 @pytest.mark.parametrize("columns", [None, slice(5, 9)])
 @pytest.mark.parametrize("readout", ["attention", "attention+last"])
-def test_incremental_rollout_equals_full_window(rng, horizon, columns, readout):
+@pytest.mark.parametrize("kernel", ["fused", "torch"])
+def test_incremental_rollout_equals_full_window(rng, horizon, columns, readout, kernel):
     model, s, a = _random_model(rng, readout=readout)
     actions = torch.as_tensor(18 + 3 * rng.uniform(-1, 1, size=(64, horizon, 4)),
                               dtype=torch.float32)
     full = model.rollout(s[:19], a[:19], s[19], actions, method="full", action_columns=columns)
     fast = model.rollout(s[:19], a[:19], s[19], actions, method="incremental",
-                         action_columns=columns)
+                         action_columns=columns, kernel=kernel)
     scale = torch.as_tensor(model.normalizer.delta_std, dtype=torch.float32)
     assert torch.max(torch.abs(full - fast) / scale) < 1e-5
     approx = model.rollout(s[:19], a[:19], s[19], actions, method="stateful",
@@ -167,16 +169,18 @@ def test_delta_and_clip_limits_hold_on_every_step():
         ShootingMPC(ToyModel(), SPEC, horizon=0)
 
 
-def _rollout_pair(model, s, a, actions, columns=slice(5, 9)):
+def _rollout_pair(model, s, a, actions, columns=slice(5, 9), kernel="auto"):
     full = model.rollout(s[:19], a[:19], s[19], actions, method="full", action_columns=columns)
     fast = model.rollout(s[:19], a[:19], s[19], actions, method="incremental",
-                         action_columns=columns)
+                         action_columns=columns, kernel=kernel)
     scale = torch.as_tensor(model.normalizer.delta_std, dtype=torch.float32)
     return full, fast, float(torch.max(torch.abs(full - fast) / scale))
 
 
 @pytest.mark.parametrize("horizon", [1, 4, 20])
-def test_incremental_rollout_with_large_attention_weights_uses_running_maximum(rng, horizon):
+@pytest.mark.parametrize("kernel", ["fused", "torch"])
+def test_incremental_rollout_with_large_attention_weights_uses_running_maximum(rng, horizon,
+                                                                               kernel):
     # ‖w_att‖₁ = 4000, far above the fixed-shift bound: scores reach ~±180, so exp(score)
     # without the running maximum would overflow float32
     model, s, a = _random_model(rng)
@@ -184,8 +188,65 @@ def test_incremental_rollout_with_large_attention_weights_uses_running_maximum(r
         model.attention.weight.mul_(4000.0 / model.attention.weight.abs().sum())
     actions = torch.as_tensor(18 + 3 * rng.uniform(-1, 1, size=(32, horizon, 4)),
                               dtype=torch.float32)
-    full, fast, dev = _rollout_pair(model, s, a, actions)
+    full, fast, dev = _rollout_pair(model, s, a, actions, kernel=kernel)
     assert torch.isfinite(fast).all() and dev < 1e-5
+
+
+def test_fused_kernel_blocks_and_threads_give_the_torch_kernels_numbers(rng):
+    # 300 candidates: two whole blocks of 128 and a partial one, split over two threads
+    model, s, a = _random_model(rng, readout="attention+last")
+    actions = torch.as_tensor(18 + 3 * rng.uniform(-1, 1, size=(300, 5, 4)),
+                              dtype=torch.float32)
+    args = (s[:19], a[:19], s[19], actions)
+    reference = model.rollout(*args, action_columns=slice(5, 9), kernel="torch")
+    one = model.rollout(*args, action_columns=slice(5, 9), kernel="fused")
+    # blocks are independent: one thread or two, the same numbers to the bit (the rollout's
+    # history part runs in torch, whose results depend on its thread count: held fixed)
+    with torch.inference_mode():
+        arrays = model._fused_arrays(*(torch.as_tensor(v, dtype=torch.float32) for v in args),
+                                     slice(5, 9))
+    for threads in (1, 2):
+        blocks = torch.from_numpy(fused.rollout_candidates(arrays, threads=threads))
+        torch.testing.assert_close(blocks, one, rtol=0, atol=0)
+    scale = torch.as_tensor(model.normalizer.delta_std, dtype=torch.float32)
+    assert float(torch.max(torch.abs(one - reference) / scale)) < 1e-5
+    # each candidate's prediction is its own: reversing the candidates reverses the result
+    back = model.rollout(s[:19], a[:19], s[19], actions.flip(0), action_columns=slice(5, 9),
+                         kernel="fused")
+    torch.testing.assert_close(back.flip(0), one, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("kernel", ["fused", "torch"])
+def test_a_nan_weight_gives_nan_predictions_not_numbers(rng, kernel):
+    model, s, a = _random_model(rng)
+    with torch.no_grad():
+        model.lstm.weight_hh_l0[3, 0] = float("nan")
+    actions = torch.as_tensor(18 + 3 * rng.uniform(-1, 1, size=(8, 5, 4)), dtype=torch.float32)
+    pred = model.rollout(s[:19], a[:19], s[19], actions, action_columns=slice(5, 9),
+                         kernel=kernel)
+    assert torch.isnan(pred[:, :, :5]).all()
+
+
+def test_the_fused_kernels_tanh_is_within_its_stated_error_and_keeps_nan():
+    x = np.linspace(-12.0, 12.0, 24001).astype(np.float32)
+    approx = np.array([fused._tanh(v) for v in x])
+    assert np.max(np.abs(approx - np.tanh(x.astype(float)))) < 4e-7
+    assert np.isnan(fused._tanh(np.float32("nan")))
+    assert fused._sigmoid(np.float32(0.0)) == 0.5
+
+
+def test_rollout_kernel_is_checked(rng):
+    model, s, a = _random_model(rng)
+    actions = torch.zeros(4, 5, 4)
+    with pytest.raises(ValueError, match="kernel must be one of"):
+        model.rollout(s[:19], a[:19], s[19], actions, kernel="numba")
+    with pytest.raises(ValueError, match="incremental"):
+        model.rollout(s[:19], a[:19], s[19], actions, method="full", kernel="fused")
+    with pytest.raises(ValueError, match="slice with step 1"):
+        model.rollout(s[:19], a[:19], s[19], actions, action_columns=slice(5, 9, 2),
+                      kernel="fused")
+    with pytest.raises(ValueError, match="kernel must be one of"):
+        ShootingMPC(model, SPEC, kernel="gpu")
 
 
 def test_stateful_rollout_equals_one_continuous_lstm_run(rng):

@@ -35,6 +35,9 @@ from plants import checks
 #: ``DynamicsModel.rollout`` methods: exact full-window recomputation, its exact incremental
 #: equivalent, and the cheaper stateful approximation (see :meth:`DynamicsModel.rollout`).
 ROLLOUT_METHODS = ("incremental", "full", "stateful")
+#: Kernels of the incremental rollout: numba's fused blocks on a CPU, torch's tensor passes
+#: (any device), or ``"auto"``: fused on a CPU, torch elsewhere.
+ROLLOUT_KERNELS = ("auto", "fused", "torch")
 #: Readouts of :class:`DynamicsModel`: the paper's, and the paper's joined with the last state.
 READOUTS = ("attention", "attention+last")
 
@@ -45,7 +48,7 @@ _NORM_FIELDS = ("state_mean", "state_std", "action_mean", "action_std", "delta_m
 _FAST_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _WORKSPACES: dict = {}
 
-__all__ = ["ROLLOUT_METHODS", "Normalizer", "WindowDataset", "DynamicsModel", "TrainReport", "train",
+__all__ = ["ROLLOUT_METHODS", "ROLLOUT_KERNELS", "Normalizer", "WindowDataset", "DynamicsModel", "TrainReport", "train",
            "make_states", "resolve_device", "guarded_epoch"]
 
 
@@ -328,7 +331,8 @@ class DynamicsModel(nn.Module):
         return states[..., -1, :] + norm.delta_inverse(out.reshape(*lead, self.n_state))
 
     def rollout(self, history_states, history_actions, state, actions, *,
-                method: str = "incremental", action_columns=None) -> torch.Tensor:
+                method: str = "incremental", action_columns=None,
+                kernel: str = "auto") -> torch.Tensor:
         """Predicted states of many action sequences from one shared history (batched).
 
         Parameters
@@ -351,6 +355,12 @@ class DynamicsModel(nn.Module):
         action_columns : slice, optional
             State columns that hold the previous action (``slice(5, 9)`` on the data
             center): they are set to the applied action instead of predicted.
+        kernel : {"auto", "fused", "torch"}
+            How ``"incremental"`` computes the candidates' steps: ``"fused"`` in cache-sized
+            blocks of candidates, one compiled pass per step (:mod:`controllers.neural.fused`;
+            CPU only, tanh and sigmoid by a rational approximation: about 1e-6 of a state-change
+            standard deviation from ``"torch"``), or ``"torch"`` as whole-tensor passes.
+            ``"auto"`` takes ``"fused"`` on a CPU and ``"torch"`` on any other device.
 
         Returns
         -------
@@ -359,6 +369,8 @@ class DynamicsModel(nn.Module):
         """
         if method not in ROLLOUT_METHODS:
             raise ValueError(f"method must be one of {ROLLOUT_METHODS}, got {method!r}")
+        if kernel not in ROLLOUT_KERNELS:
+            raise ValueError(f"kernel must be one of {ROLLOUT_KERNELS}, got {kernel!r}")
         norm = self._require_normalizer()
         dev, f32 = self.device, torch.float32
         hs = torch.as_tensor(history_states, dtype=f32, device=dev)
@@ -371,8 +383,11 @@ class DynamicsModel(nn.Module):
             raise ValueError("history_states and history_actions need the same length")
         if H > W:
             raise ValueError(f"horizon {H} longer than the window {W} is not supported")
+        fused = self._fused_kernel(kernel, method, action_columns)
         if method != "full":           # eval-mode maths throughout: dropout never applies
             with torch.inference_mode():
+                if fused:
+                    return self._rollout_fused(hs, ha, s0, actions, action_columns)
                 return self._rollout_fast(hs, ha, s0, actions, action_columns,
                                           stateful=method == "stateful")
         stats = norm.tensors(dev)
@@ -386,6 +401,22 @@ class DynamicsModel(nn.Module):
                 return self._rollout_full(x_hist, s0, actions, a_norm, stats, action_columns)
         finally:
             self.train(was_training)
+
+    def _fused_kernel(self, kernel, method, action_columns) -> bool:
+        """Whether the fused kernel runs this rollout (``"fused"`` where it cannot: an error)."""
+        contiguous = action_columns is None or (isinstance(action_columns, slice)
+                                                and action_columns.step in (None, 1))
+        if kernel == "torch" or (kernel == "auto" and (method != "incremental" or not contiguous
+                                                       or self.device.type != "cpu")):
+            return False
+        if method != "incremental":
+            raise ValueError(f"kernel='fused' runs method='incremental' only, got {method!r}")
+        if self.device.type != "cpu":
+            raise ValueError(f"kernel='fused' runs on the CPU; this model is on {self.device}")
+        if not contiguous:
+            raise ValueError("kernel='fused' needs action_columns as a slice with step 1, "
+                             f"got {action_columns!r}")
+        return True
 
     def _next_state(self, s, delta_norm, action, stats, action_columns):
         s_next = s + delta_norm * stats["delta_std"] + stats["delta_mean"]
@@ -598,6 +629,52 @@ class DynamicsModel(nn.Module):
             if action_columns is not None:
                 s[action_columns] = a_fm[i]
         return s_buf.permute(2, 0, 1).contiguous()
+
+    def _rollout_fused(self, hs, ha, s0, actions, action_columns):
+        """The incremental rollout with the candidates' steps in numba's fused blocks.
+
+        The shared history runs in torch as for :meth:`_rollout_fast`; the candidates' part
+        runs in :func:`controllers.neural.fused.rollout_candidates` on as many threads as
+        torch may use.
+        """
+        from . import fused          # numba compiles on first use: only for who needs it
+
+        arrays = self._fused_arrays(hs, ha, s0, actions, action_columns)
+        return torch.from_numpy(fused.rollout_candidates(arrays,
+                                                         threads=torch.get_num_threads()))
+
+    def _fused_arrays(self, hs, ha, s0, actions, action_columns) -> dict:
+        """The inputs of :func:`controllers.neural.fused.rollout_candidates` (float32 numpy):
+        the cached weights, the candidates' actions feature-major, and the windows' shared
+        history terms (computed here, in torch)."""
+        wt = self._inference_weights()
+        K, H, n_a = actions.shape
+        nh, n_s = self.hidden, self.n_state
+        x_hist = torch.cat([hs, ha], dim=-1).sub_(wt["in_mean"][:, 0]).mul_(wt["in_scale"][:, 0])
+        h0, c0, z0, S0, m0 = self._history_fast(x_hist, H, H, wt)
+        a_fm = actions.permute(1, 2, 0)                                       # (H, n_a, K)
+        a_norm = (a_fm - wt["in_mean"][n_s:]) * wt["in_scale"][n_s:]
+        last = self.readout == "attention+last"
+        cols = action_columns if action_columns is not None else slice(0, 0)
+        lo, hi, _ = cols.indices(n_s)
+
+        def arr(t):
+            return np.ascontiguousarray(t.detach().cpu().numpy(), dtype=np.float32)
+
+        return {
+            "s0": arr(s0), "a_raw": arr(a_fm), "a_norm": arr(a_norm),
+            "in_mean": arr(wt["in_mean"][:n_s, 0]), "in_scale": arr(wt["in_scale"][:n_s, 0]),
+            "w_x1": arr(torch.cat([wt["w_ih"], wt["bias"]], dim=1)), "w_hh": arr(wt["w_hh"]),
+            "hh0": arr(wt["w_hh"] @ h0), "c0": arr(c0), "z0": arr(z0[:, 0]),
+            "S0": arr(S0[:, :, 0]),
+            "m0": np.zeros(H, np.float32) if m0 is None else arr(m0[:, 0]),
+            "fixed_shift": m0 is None, "w_att": arr(wt["w_att"][0]),
+            "w_ctx": arr(wt["w_head"][:, :nh]),
+            "w_last": arr(wt["w_head"][:, nh:]) if last else np.zeros((n_s, nh), np.float32),
+            "use_last": last, "b_head": arr(wt["b_head"][:, 0]),
+            "delta_std": arr(wt["delta_std"][:, 0]), "delta_mean": arr(wt["delta_mean"][:, 0]),
+            "act_lo": lo, "act_hi": max(lo, hi),
+        }
 
 
 @dataclass

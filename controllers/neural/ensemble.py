@@ -111,7 +111,8 @@ class DynamicsEnsemble(nn.Module):
 
     # --------------------------------------------------------------- prediction
     def rollout(self, history_states, history_actions, state, actions, *,
-                method: str = "incremental", action_columns=None) -> torch.Tensor:
+                method: str = "incremental", action_columns=None,
+                kernel: str = "auto") -> torch.Tensor:
         """Every member's predicted states of many action sequences from one history.
 
         Parameters are those of :meth:`DynamicsModel.rollout`.
@@ -122,7 +123,8 @@ class DynamicsEnsemble(nn.Module):
             Member ``n``'s ``ŝ_{t+1} … ŝ_{t+H}`` in plant units (float32, ensemble's device).
         """
         return torch.stack([m.rollout(history_states, history_actions, state, actions,
-                                      method=method, action_columns=action_columns)
+                                      method=method, action_columns=action_columns,
+                                      kernel=kernel)
                             for m in self.members])
 
     def predict(self, states, actions, reduce: str | None = "mean") -> np.ndarray:

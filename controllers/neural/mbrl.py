@@ -57,8 +57,8 @@ from ..base import BaseController
 from ..options import option
 from . import checkpoint as checkpoint_format
 from .checkpoint import CheckpointError
-from .dynamics import (READOUTS, DynamicsModel, WindowDataset, make_states, resolve_device,
-                       train)
+from .dynamics import (READOUTS, ROLLOUT_KERNELS, DynamicsModel, WindowDataset, make_states,
+                       resolve_device, train)
 from .ensemble import DynamicsEnsemble, combine_reports
 from .seeding import seeded
 from .shooting import RewardTerms, ShootingMPC
@@ -140,6 +140,9 @@ class MBRLController(BaseController):
         no request, torch's setting as the caller has it.
     method : str
         Rollout of the planner: ``"incremental"`` (exact, fast), ``"full"`` or ``"stateful"``.
+    kernel : str
+        How the incremental rollout runs: ``"auto"`` (numba's fused blocks on a CPU, torch on
+        a GPU), ``"fused"`` or ``"torch"`` (:meth:`DynamicsModel.rollout`).
     obs_range : (array_like, array_like) or None
         Plausible ``(low, high)`` of every observation (NaN: no limit on that side); an
         observation outside it is a sensor fault like a non-finite one. ``None``: only
@@ -222,6 +225,7 @@ class MBRLController(BaseController):
     device: str = "auto"
     threads: int | None = option(2, checks.count, optional=True)
     method: str = option("incremental", checks.one_of("incremental", "full", "stateful"))
+    kernel: str = option("auto", checks.one_of(*ROLLOUT_KERNELS))
     obs_range: tuple | None = None
     sampler: str = "uniform"
     cem_iterations: int = option(3, checks.count)
@@ -675,7 +679,7 @@ class MBRLController(BaseController):
     def _planner_options(self) -> dict:
         """ShootingMPC options of this controller."""
         return dict(horizon=self.horizon, candidates=self.candidates, gamma=self.gamma,
-                    method=self.method, sampler=self.sampler,
+                    method=self.method, kernel=self.kernel, sampler=self.sampler,
                     cem_iterations=self.cem_iterations, elite_fraction=self.elite_fraction,
                     pessimism=self.pessimism, kappa=self.kappa, warm_start=self._warm_start)
 
@@ -683,7 +687,7 @@ class MBRLController(BaseController):
         """Refuse planner and reward options that no plant makes valid, before any plant is
         known (whether ``band_margin`` fits the comfort band is checked at ``reset``)."""
         options = {k: v for k, v in self._planner_options().items()
-                   if k not in ("method", "warm_start")}
+                   if k not in ("method", "kernel", "warm_start")}
         try:
             ShootingMPC.check_options(**options)
             RewardTerms.check_options(float(self.comfort_bonus), float(self.band_margin))

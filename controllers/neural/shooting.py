@@ -38,6 +38,8 @@ from plants.actions import delta_scale
 from plants.reward import RewardTerms
 from plants.spec import PlantSpec
 
+from .dynamics import ROLLOUT_KERNELS
+
 __all__ = ["ShootingMPC", "RewardTerms", "PlanResult", "SAMPLERS", "PESSIMISM"]
 
 #: ``ShootingMPC(sampler=)``: the paper's i.i.d. uniform shooting, or the cross-entropy method.
@@ -89,7 +91,7 @@ class ShootingMPC:
     ----------
     model : DynamicsModel
         Anything with ``rollout(history_states, history_actions, state, actions, method=,
-        action_columns=)`` returning predicted states (K, H, n_state) as a tensor.
+        action_columns=, kernel=)`` returning predicted states (K, H, n_state) as a tensor.
     spec : PlantSpec
         Bounds, rate limits (Δ), comfort band and power observations.
     horizon : int
@@ -100,6 +102,9 @@ class ShootingMPC:
         Discount of the return (0.95), applied as ``γ^i`` at step ``i``.
     method : {"incremental", "full", "stateful"}
         Rollout of :meth:`DynamicsModel.rollout`.
+    kernel : {"auto", "fused", "torch"}
+        How the incremental rollout computes the candidates' steps (see
+        :meth:`DynamicsModel.rollout`; ``"auto"``: numba's fused blocks on a CPU).
     obs_columns : slice, optional
         State columns holding the observation (default: the first ``spec.n_obs``).
     action_columns : slice or None, optional
@@ -157,7 +162,7 @@ class ShootingMPC:
                  sampler: str = "uniform", cem_iterations: int = 3, elite_fraction: float = 0.1,
                  cem_init_std: float = 1.0, cem_min_std: float = 0.05, warm_start: bool = True,
                  pessimism: str = "worst", kappa: float = 1.0, reward: RewardTerms | None = None,
-                 flow_demand=None):
+                 flow_demand=None, kernel: str = "auto"):
         self.check_options(horizon=horizon, candidates=candidates, gamma=gamma,
                            sampler=sampler, cem_iterations=cem_iterations,
                            elite_fraction=elite_fraction, cem_init_std=cem_init_std,
@@ -165,6 +170,9 @@ class ShootingMPC:
         self.model, self.spec = model, spec
         self.horizon, self.candidates, self.gamma = int(horizon), int(candidates), float(gamma)
         self.method = method
+        if kernel not in ROLLOUT_KERNELS:
+            raise ValueError(f"kernel must be one of {ROLLOUT_KERNELS}, got {kernel!r}")
+        self.kernel = kernel
         self.obs_columns = slice(0, spec.n_obs) if obs_columns is None else obs_columns
         if isinstance(action_columns, str):
             if action_columns != "auto":
@@ -355,7 +363,8 @@ class ShootingMPC:
         """Absolute actions, predictions, return and violation (K) of the candidates ``z``."""
         actions = self.absolute_actions(z, previous_action)
         pred = self.model.rollout(history_states, history_actions, state, actions,
-                                  method=self.method, action_columns=self.action_columns)
+                                  method=self.method, action_columns=self.action_columns,
+                                  kernel=self.kernel)
         value, total_violation = self._score(pred)
         if self.flow_demand is not None:
             total_violation = total_violation + self._shortfall(actions, pred)

@@ -53,6 +53,7 @@ WIDTH = 96                 # rendered paragraphs are wrapped at this width
 REQUIRED = ("name", "order", "section", "title", "command", "provenance", "table")
 
 __all__ = ["write_results", "load_results", "render", "machine_note", "code_commit",
+           "cpu_ticks", "steal_share",
            "RESULTS_DIR", "README"]
 
 
@@ -76,6 +77,28 @@ def machine_note() -> str:
     if hasattr(os, "getloadavg"):
         note += f", load average {os.getloadavg()[0]:.2f} at the end"
     return note
+
+
+def cpu_ticks() -> tuple | None:
+    """``(busy, steal, total)`` CPU ticks of the whole machine since boot (``/proc/stat``;
+    None where there is none): two readings give the share of a run's CPU time that the
+    hypervisor gave to other machines, which no load average shows."""
+    try:
+        fields = [int(v) for v in Path("/proc/stat").read_text().split("\n")[0].split()[1:]]
+    except (OSError, ValueError):
+        return None
+    idle = fields[3] + fields[4]
+    steal = fields[7] if len(fields) > 7 else 0
+    return sum(fields[:8]) - idle - steal, steal, sum(fields[:8])
+
+
+def steal_share(start: tuple | None, end: tuple | None) -> float:
+    """Share of the CPU time between two :func:`cpu_ticks` readings that was stolen, of the
+    busy and stolen time together (NaN without readings)."""
+    if start is None or end is None:
+        return math.nan
+    busy, steal = end[0] - start[0], end[1] - start[1]
+    return steal / (busy + steal) if busy + steal > 0 else 0.0
 
 
 def write_results(name: str, *, order: float, section: str, title: str, command: str,

@@ -28,7 +28,7 @@ class _SplitEnsemble:
     n_state = 9
 
     def rollout(self, history_states, history_actions, state, actions, *, method,
-                action_columns, kernel):
+                action_columns, kernel, threads):
         base = toy_predictions(actions)
         low_flow = (actions[..., 2] < 3.0).float()
         warm, cool = base.clone(), base.clone()

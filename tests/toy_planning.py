@@ -33,6 +33,6 @@ class ToyModel:
         self.batches = []
 
     def rollout(self, history_states, history_actions, state, actions, *, method,
-                action_columns, kernel):
+                action_columns, kernel, threads):
         self.batches.append(actions.clone())
         return toy_predictions(actions)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import copy
 import threading
+import time
 import weakref
 from dataclasses import dataclass, field
 
@@ -332,7 +333,7 @@ class DynamicsModel(nn.Module):
 
     def rollout(self, history_states, history_actions, state, actions, *,
                 method: str = "incremental", action_columns=None,
-                kernel: str = "auto") -> torch.Tensor:
+                kernel: str = "auto", threads: int | None = None) -> torch.Tensor:
         """Predicted states of many action sequences from one shared history (batched).
 
         Parameters
@@ -361,6 +362,11 @@ class DynamicsModel(nn.Module):
             CPU only, tanh and sigmoid by a rational approximation: about 1e-6 of a state-change
             standard deviation from ``"torch"``), or ``"torch"`` as whole-tensor passes.
             ``"auto"`` takes ``"fused"`` on a CPU and ``"torch"`` on any other device.
+        threads : int, optional
+            Worker threads of the fused kernel (default: torch's thread count). A caller that
+            keeps torch at one thread around the rollout (as :class:`ShootingMPC` does, so
+            that torch's idle OpenMP workers do not spin on the cores the kernel uses) gives
+            the count here.
 
         Returns
         -------
@@ -387,7 +393,7 @@ class DynamicsModel(nn.Module):
         if method != "full":           # eval-mode maths throughout: dropout never applies
             with torch.inference_mode():
                 if fused:
-                    return self._rollout_fused(hs, ha, s0, actions, action_columns)
+                    return self._rollout_fused(hs, ha, s0, actions, action_columns, threads)
                 return self._rollout_fast(hs, ha, s0, actions, action_columns,
                                           stateful=method == "stateful")
         stats = norm.tensors(dev)
@@ -630,18 +636,19 @@ class DynamicsModel(nn.Module):
                 s[action_columns] = a_fm[i]
         return s_buf.permute(2, 0, 1).contiguous()
 
-    def _rollout_fused(self, hs, ha, s0, actions, action_columns):
+    def _rollout_fused(self, hs, ha, s0, actions, action_columns, threads=None):
         """The incremental rollout with the candidates' steps in numba's fused blocks.
 
         The shared history runs in torch as for :meth:`_rollout_fast`; the candidates' part
-        runs in :func:`controllers.neural.fused.rollout_candidates` on as many threads as
-        torch may use.
+        runs in :func:`controllers.neural.fused.rollout_candidates` on ``threads`` workers
+        (default: as many as torch may use).
         """
         from . import fused          # numba compiles on first use: only for who needs it
 
+        workers = torch.get_num_threads() if threads is None else checks.count(threads,
+                                                                               "threads")
         arrays = self._fused_arrays(hs, ha, s0, actions, action_columns)
-        return torch.from_numpy(fused.rollout_candidates(arrays,
-                                                         threads=torch.get_num_threads()))
+        return torch.from_numpy(fused.rollout_candidates(arrays, threads=workers))
 
     def _fused_arrays(self, hs, ha, s0, actions, action_columns) -> dict:
         """The inputs of :func:`controllers.neural.fused.rollout_candidates` (float32 numpy):
@@ -692,6 +699,8 @@ class TrainReport:
         good epoch were restored and training stopped.
     n_train, n_val : int
         Windows used for training and validation.
+    seconds : float
+        Wall time of the call, s.
     """
 
     train_loss: list = field(default_factory=list)
@@ -701,6 +710,7 @@ class TrainReport:
     n_train: int = 0
     n_val: int = 0
     message: str = ""
+    seconds: float = 0.0
 
 
 def guarded_epoch(module, batches, loss_of):
@@ -790,6 +800,7 @@ def train(model: DynamicsModel, data: WindowDataset, epochs: int, batch: int = 1
     for group in model.optimizer.param_groups:
         group["lr"] = lr
     report = TrainReport(n_train=len(tr), n_val=len(va))
+    started = time.perf_counter()
     loss_fn = nn.MSELoss()
     good = (copy.deepcopy(model.state_dict()), copy.deepcopy(model.optimizer.state_dict()))
     for epoch in range(int(epochs)):
@@ -811,4 +822,5 @@ def train(model: DynamicsModel, data: WindowDataset, epochs: int, batch: int = 1
         report.epochs += 1
         good = (copy.deepcopy(model.state_dict()), copy.deepcopy(model.optimizer.state_dict()))
     model.eval()
+    report.seconds = time.perf_counter() - started
     return report

@@ -112,7 +112,7 @@ class DynamicsEnsemble(nn.Module):
     # --------------------------------------------------------------- prediction
     def rollout(self, history_states, history_actions, state, actions, *,
                 method: str = "incremental", action_columns=None,
-                kernel: str = "auto") -> torch.Tensor:
+                kernel: str = "auto", threads: int | None = None) -> torch.Tensor:
         """Every member's predicted states of many action sequences from one history.
 
         Parameters are those of :meth:`DynamicsModel.rollout`.
@@ -124,7 +124,7 @@ class DynamicsEnsemble(nn.Module):
         """
         return torch.stack([m.rollout(history_states, history_actions, state, actions,
                                       method=method, action_columns=action_columns,
-                                      kernel=kernel)
+                                      kernel=kernel, threads=threads)
                             for m in self.members])
 
     def predict(self, states, actions, reduce: str | None = "mean") -> np.ndarray:
@@ -214,7 +214,8 @@ def combine_reports(reports) -> TrainReport:
 
     Losses are the members' means per epoch (over the epochs all members finished),
     ``epochs`` the fewest any member finished, ``diverged`` whether any member diverged (its
-    message names the member), ``n_train``/``n_val`` the first member's.
+    message names the member), ``n_train``/``n_val`` the first member's, ``seconds`` the
+    members' sum.
     """
     reports = list(reports)
     if not reports:
@@ -231,4 +232,4 @@ def combine_reports(reports) -> TrainReport:
     return TrainReport(train_loss=mean_curve("train_loss"), val_loss=mean_curve("val_loss"),
                        epochs=epochs, diverged=any(r.diverged for r in reports),
                        n_train=reports[0].n_train, n_val=reports[0].n_val,
-                       message="; ".join(messages))
+                       message="; ".join(messages), seconds=sum(r.seconds for r in reports))

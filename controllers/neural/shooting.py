@@ -28,6 +28,7 @@ Two options go beyond the paper (both off by default, which is the paper's metho
 """
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +47,20 @@ __all__ = ["ShootingMPC", "RewardTerms", "PlanResult", "SAMPLERS", "PESSIMISM"]
 SAMPLERS = ("uniform", "cem")
 #: ``ShootingMPC(pessimism=)``: how an ensemble's per-member scores are combined.
 PESSIMISM = ("worst", "mean-std", "mean")
+
+
+@contextlib.contextmanager
+def _torch_on_one_thread(active: bool):
+    """Torch's intra-op pool at one thread inside the block when ``active`` (restored after)."""
+    if not active:
+        yield
+        return
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
 
 
 @dataclass
@@ -91,7 +106,8 @@ class ShootingMPC:
     ----------
     model : DynamicsModel
         Anything with ``rollout(history_states, history_actions, state, actions, method=,
-        action_columns=, kernel=)`` returning predicted states (K, H, n_state) as a tensor.
+        action_columns=, kernel=, threads=)`` returning predicted states (K, H, n_state) as a
+        tensor.
     spec : PlantSpec
         Bounds, rate limits (Δ), comfort band and power observations.
     horizon : int
@@ -306,6 +322,11 @@ class ShootingMPC:
         self._last = None if last is None else tuple(t.to(**f32) for t in last)
         self.load = load
 
+    def _uses_fused(self) -> bool:
+        """Whether this planner's rollouts run the fused kernel (``kernel`` and the device)."""
+        return self.method == "incremental" and (
+            self.kernel == "fused" or (self.kernel == "auto" and self.device.type == "cpu"))
+
     def sample(self) -> torch.Tensor:
         """K fresh sequences ``z`` (K, H, n_act), i.i.d. uniform in [-1, 1]."""
         # uniform_(-1, 1) draws the same numbers as 2·rand - 1 (bit for bit), in one pass
@@ -345,7 +366,11 @@ class ShootingMPC:
         PlanResult
         """
         window = (history_states, history_actions, state, previous_action)
-        with torch.inference_mode():
+        # With the fused kernel, torch runs the planner's small tensor work on one thread and
+        # the kernel gets the threads torch was allowed: torch's idle OpenMP workers would
+        # otherwise spin on the same cores (measured: 136 ms a decision instead of 46 on 2).
+        self._workers = torch.get_num_threads()
+        with torch.inference_mode(), _torch_on_one_thread(self._uses_fused()):
             if z is None and self.sampler == "cem":
                 return self._plan_cem(*window)
             z = self.sample() if z is None else torch.as_tensor(
@@ -364,7 +389,7 @@ class ShootingMPC:
         actions = self.absolute_actions(z, previous_action)
         pred = self.model.rollout(history_states, history_actions, state, actions,
                                   method=self.method, action_columns=self.action_columns,
-                                  kernel=self.kernel)
+                                  kernel=self.kernel, threads=self._workers)
         value, total_violation = self._score(pred)
         if self.flow_demand is not None:
             total_violation = total_violation + self._shortfall(actions, pred)

@@ -482,3 +482,59 @@ def test_solve_gives_what_cvxpys_problem_solve_gives():
     assert mine[3].status == mpc.problem.status
     assert mine[3].cost == pytest.approx(mpc.problem.value, rel=1e-6)   # OSQP precision
     assert mine[3].iterations == mpc.problem.solver_stats.num_iters
+
+
+def _linear_mpc_run(steps=24, **options):
+    env = plants.make("datacenter", days=0.5, **SF)
+    ctrl = LinearMPCController(**options)
+    obs, info = env.reset(seed=0)
+    ctrl.reset(env.plant_spec, env.model(), 0)
+    actions = [step.safe.action.copy() for step in toolkit.steps(env, ctrl, obs, info, steps)]
+    return ctrl, np.array(actions)
+
+
+@pytest.mark.parametrize("objective", ["economic", "tracking"])
+def test_warm_solves_go_straight_to_osqp_with_cvxpys_numbers(monkeypatch, objective):
+    """After the first solve, DirectOSQP maps the parameters into OSQP itself; every action
+    is the one cvxpy's whole path gives, bit for bit, and so is each solve's outcome."""
+    from controllers.mpc import qp
+    options = {"objective": objective}
+    direct, fast = _linear_mpc_run(**options)
+    assert isinstance(direct.mpc.direct, qp.DirectOSQP)
+    monkeypatch.setattr(qp.DirectOSQP, "build", classmethod(lambda cls, mpc, options: None))
+    through_cvxpy, reference = _linear_mpc_run(**options)
+    assert through_cvxpy.mpc.direct is False
+    np.testing.assert_array_equal(fast, reference)
+    mine, theirs = direct.mpc.solution, through_cvxpy.mpc.solution
+    assert (mine.status, mine.iterations) == (theirs.status, theirs.iterations)
+    assert mine.cost == theirs.cost                     # OSQP's objective plus cvxpy's offset
+    np.testing.assert_array_equal(direct.mpc.S.value, through_cvxpy.mpc.S.value)
+
+
+def test_a_direct_map_that_differs_from_cvxpys_data_is_not_used(monkeypatch):
+    """build() checks its map against cvxpy's data for the current parameters: a map that
+    is off by anything leaves the problem on cvxpy's path, with the same actions."""
+    from controllers.mpc import qp
+    _, reference = _linear_mpc_run(steps=8)
+    real = qp.DirectOSQP._data
+
+    def off_by_a_little(self, mpc):
+        q, d, a, l, u = real(self, mpc)
+        return q + 1e-12, d, a, l, u
+
+    monkeypatch.setattr(qp.DirectOSQP, "_data", off_by_a_little)
+    ctrl, actions = _linear_mpc_run(steps=8)
+    assert ctrl.mpc.direct is False
+    np.testing.assert_array_equal(actions, reference)
+
+
+def test_a_cold_solve_between_warm_ones_rebuilds_the_direct_path():
+    from controllers.mpc import qp
+    from controllers.mpc.qp import solve
+    ctrl, _ = _linear_mpc_run(steps=4)
+    mpc = ctrl.mpc
+    first = mpc.direct
+    assert solve(mpc, warm_start=False) in SOLVED and mpc.direct is None
+    assert solve(mpc) in SOLVED
+    assert isinstance(mpc.direct, qp.DirectOSQP) and mpc.direct is not first
+    assert mpc.direct.solver is mpc.solver_cache["OSQP"][0]

@@ -17,7 +17,7 @@ import numpy as np
 from cvxpy import settings as cvxpy_settings
 
 __all__ = ["MPCProblem", "QPSolution", "build_mpc_problem", "solve", "SOLVED",
-           "DEFAULT_SOLVER_OPTIONS"]
+           "DEFAULT_SOLVER_OPTIONS", "DirectOSQP"]
 
 #: cvxpy statuses whose solution is used.
 SOLVED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
@@ -83,6 +83,8 @@ class MPCProblem:
     solver_cache: dict = field(default_factory=dict)
     #: ``problem.variables()``, listed once.
     variables: list = field(default_factory=list)
+    #: The direct OSQP path (:class:`DirectOSQP`) once built; False where it cannot be.
+    direct: object = None
 
 
 def build_mpc_problem(nx, nu, ny, horizon, *, end_of_step, matrices=None, u_bounds=None,
@@ -255,13 +257,16 @@ def _root(M):
 def solve(mpc: MPCProblem, *, warm_start: bool = True, solver_options=None) -> str:
     """Solve the QP with OSQP; cvxpy's status, or ``"solver_error: ..."`` when OSQP fails.
 
-    The steps of ``problem.solve(solver=cp.OSQP)`` that a controller needs, and only those:
+    The first solve, and every cold one, takes cvxpy's path. The steps of
+    ``problem.solve(solver=cp.OSQP)`` that a controller needs, and only those:
     cvxpy maps the parameters into OSQP's data (``get_problem_data``: the DPP map, built once),
     its OSQP interface updates and warm-starts this problem's solver (``solve_via_data``) and
     the solving chain maps OSQP's solution back to the variables. What ``problem.solve`` adds
     besides (dual values saved on every constraint, the objective evaluated again, solver
     statistics, a warning for an inaccurate solution) took a third of each warm solve and is
-    skipped; the numbers are the same as ``problem.solve``'s (tested).
+    skipped; the numbers are the same as ``problem.solve``'s (tested). Warm solves after the
+    first go through :class:`DirectOSQP`, which maps the parameters straight into OSQP's
+    vectors with cvxpy's own DPP tensors (cvxpy's path where it cannot be built).
 
     Parameters
     ----------
@@ -280,7 +285,15 @@ def solve(mpc: MPCProblem, *, warm_start: bool = True, solver_options=None) -> s
     """
     options = dict(DEFAULT_SOLVER_OPTIONS)
     options.update(solver_options or {})
+    if warm_start and mpc.solution is not None and mpc.solver_cache:
+        if mpc.direct is None:          # after the first solve: OSQP is set up and warm
+            mpc.direct = DirectOSQP.build(mpc, options) or False
+        if mpc.direct:
+            mpc.solution = mpc.direct.solve(mpc, options)
+            return mpc.solution.status
     problem = mpc.problem
+    if mpc.direct:                    # cvxpy's path may set up a new solver: build again after
+        mpc.direct = None
     try:
         data, chain, inverse_data = problem.get_problem_data(cp.OSQP)
         raw = chain.solver.solve_via_data(data, bool(warm_start), False, options,
@@ -304,3 +317,173 @@ def solve(mpc: MPCProblem, *, warm_start: bool = True, solver_options=None) -> s
         float(getattr(info, "run_time", float("nan"))),
         int(info.iter) if info is not None else None)
     return mpc.solution.status
+
+
+class DirectOSQP:
+    """Warm solves of one :class:`MPCProblem` with cvxpy's parameter map but not its chain.
+
+    cvxpy compiles a DPP problem once into tensors that give the solver's data as a linear
+    function of the parameter vector ``θ`` (with a trailing 1): ``[A | b] = T_A θ`` in cone
+    form and ``[q; d] = T_q θ``. Each of its solves then builds sparse matrices, splits them
+    into OSQP's equality and inequality rows, checks what changed and maps the solution back
+    through every reduction: 2–4 ms beside OSQP's own 1–3. This class keeps the tensors and
+    the index bookkeeping from the first solve and does per solve only ``T θ``, a
+    gather with the rows' signs, OSQP's ``update`` and ``solve``, and slices of OSQP's ``x``
+    into the variables.
+
+    :meth:`build` checks that the map reproduces cvxpy's data for the current parameters
+    exactly and returns None where the problem has anything it does not handle (a parameter
+    in the quadratic cost, a variable cvxpy transformed, ...), so :func:`solve` keeps cvxpy's
+    path there. It relies on cvxpy's internal problem data (``param_prob``), which the check
+    covers.
+    """
+
+    def __init__(self, solver, status_map, theta_slots, T_A, order, sign, shape, n_eq,
+                 offset_rows, offset_index, T_q, columns):
+        self.solver, self.status_map = solver, status_map
+        self.theta_slots, self.T_A, self.order, self.sign = theta_slots, T_A, order, sign
+        self.m, self.n = shape
+        self.n_eq, self.offset_rows, self.offset_index = n_eq, offset_rows, offset_index
+        self.T_q, self.columns = T_q, columns
+        self.q = self.l = self.u = self.a_values = self.last = None
+
+    # ------------------------------------------------------------------ building
+    @classmethod
+    def build(cls, mpc: MPCProblem, options: dict) -> "DirectOSQP | None":
+        """The direct path of ``mpc`` after its first solve, or None where it cannot be."""
+        import scipy.sparse as sp
+
+        try:
+            data, chain, inverse_data = mpc.problem.get_problem_data(cp.OSQP)
+            prog = data["param_prob"]
+            prog.reduced_A.cache()
+            T_A, index = prog.reduced_A.reduced_mat, prog.reduced_A.problem_data_index
+            P_tensor = sp.csc_array(prog.reduced_P.matrix_data)
+            constant_col = prog.total_param_size
+            if index is None or np.any(P_tensor.nonzero()[1] != constant_col):
+                return None                       # the quadratic cost depends on parameters
+            cached = mpc.solver_cache.get(chain.solver.name())
+            if cached is None:
+                return None
+            solver, held, results = cached          # held: the data OSQP has now
+            theta_slots = []
+            for pid, col in prog.param_id_to_col.items():
+                if pid in prog.id_to_param:
+                    theta_slots.append((prog.id_to_param[pid], col, prog.param_id_to_size[pid]))
+            columns = cls._variable_columns(mpc, prog, inverse_data)
+            if columns is None:
+                return None
+            indices, indptr, shape = index
+            m, n = shape[0], shape[1] - 1
+            n_eq = int(data["dims"].zero)
+            # entries of the cone matrix by column (CSC): matrix entries, then the offset b
+            col_of = np.repeat(np.arange(shape[1]), np.diff(indptr))
+            in_matrix = col_of < n
+            rows, cols = indices[in_matrix], col_of[in_matrix]
+            order = np.flatnonzero(in_matrix)[np.lexsort((rows, cols))]   # OSQP's CSC order
+            sorted_rows = indices[order]
+            sign = np.where(sorted_rows < n_eq, 1.0, -1.0)
+            counts = np.bincount(col_of[order], minlength=n)
+            A_pattern = sp.csc_matrix((np.ones(len(order)), sorted_rows,
+                                       np.concatenate([[0], np.cumsum(counts)])), shape=(m, n))
+            offset_index = np.flatnonzero(~in_matrix)
+            offset_rows = indices[offset_index]
+            direct = cls(solver, chain.solver.STATUS_MAP, theta_slots, sp.csr_array(T_A),
+                         order, sign, (m, n), n_eq, offset_rows, offset_index,
+                         sp.csr_array(prog.q), columns)
+            q, _, a_values, l, u = direct._data(mpc)
+            cvx_A = sp.csc_matrix(sp.vstack([data["A"], data["F"]]))
+            mine = sp.csc_matrix((a_values, A_pattern.indices, A_pattern.indptr), shape=(m, n))
+            cvx_l = np.concatenate([data["b"], np.full(len(data["G"]), -np.inf)])
+            cvx_u = np.concatenate([data["b"], data["G"]])
+            if (abs(mine - cvx_A).max() != 0.0 or not np.array_equal(q, data["q"])
+                    or not np.array_equal(l, cvx_l) or not np.array_equal(u, cvx_u)):
+                return None
+            # OSQP is set up with cvxpy's matrix; ours must have its pattern to update it
+            if not (np.array_equal(A_pattern.indptr, cvx_A.indptr)
+                    and np.array_equal(A_pattern.indices, cvx_A.indices)):
+                return None
+            direct.q, direct.l, direct.u = (np.asarray(held[k], float) for k in ("q", "l", "u"))
+            direct.a_values = np.asarray(held["Ax"].data, float)
+            direct.last = results
+            return direct
+        except (AttributeError, KeyError, TypeError, ValueError, IndexError):
+            return None       # a cvxpy whose internals differ: its own path is still right
+
+    @staticmethod
+    def _variable_columns(mpc, prog, inverse_data):
+        """``[(variable, first column, size, moved)]`` of OSQP's ``x``; None if one was
+        transformed beyond a renaming (cvxpy's nonneg attribute moves a variable to a new one,
+        whose value cvxpy then projects onto the attribute's set: ``moved``)."""
+        renamed = {}
+        for item in inverse_data:
+            if isinstance(item, tuple) and len(item) == 3 and isinstance(item[0], dict):
+                renamed.update({vid: var.id for vid, var in item[0].items()})
+        columns = []
+        for variable in mpc.variables or mpc.problem.variables():
+            vid, moved = variable.id, False
+            if vid not in prog.var_id_to_col:
+                attributes = {k for k, v in variable.attributes.items() if v}
+                if vid not in renamed or attributes - {"nonneg", "nonpos"}:
+                    return None
+                vid, moved = renamed[vid], True
+                if vid not in prog.var_id_to_col:
+                    return None
+            columns.append((variable, prog.var_id_to_col[vid], variable.size, moved))
+        return columns
+
+    # ------------------------------------------------------------------ solving
+    def _data(self, mpc):
+        """OSQP's ``q``, cvxpy's objective offset ``d``, the matrix values and ``l``, ``u``
+        for the parameters' current values."""
+        theta = np.zeros(self.T_A.shape[1])
+        theta[-1] = 1.0                               # cvxpy's constant column
+        for param, col, size in self.theta_slots:
+            theta[col:col + size] = np.asarray(param.value, float).flatten(order="F")
+        flat = self.T_A @ theta
+        a_values = self.sign * flat[self.order]
+        qd = self.T_q @ theta
+        q, d = qd[:self.n], float(qd[self.n])
+        # cone form A x + b ∈ {0}ⁿᵉ × ℝ₊ᵐ⁻ⁿᵉ: equalities A x = -b, inequalities -A x ≤ b
+        bg = np.zeros(self.m)
+        bg[self.offset_rows] = flat[self.offset_index]
+        l = np.concatenate([-bg[:self.n_eq], np.full(self.m - self.n_eq, -np.inf)])
+        u = np.concatenate([-bg[:self.n_eq], bg[self.n_eq:]])
+        return q, d, a_values, l, u
+
+    def solve(self, mpc: MPCProblem, options: dict) -> QPSolution:
+        """One warm solve: new data into OSQP, solve, the variables' values set."""
+        q, d, a_values, l, u = self._data(mpc)
+        changes = {}
+        if not np.array_equal(q, self.q):
+            changes["q"] = q
+        if not np.array_equal(l, self.l):
+            changes["l"] = l
+        if not np.array_equal(u, self.u):
+            changes["u"] = u
+        refactor = not np.array_equal(a_values, self.a_values)
+        if refactor:
+            changes["Ax"] = a_values
+        try:
+            if changes:
+                self.solver.update(**changes)
+            if self.status_map.get(self.last.info.status_val) == cp.OPTIMAL:
+                self.solver.warm_start(self.last.x, self.last.y)
+            settings = dict(options)
+            settings.setdefault("polishing", refactor)
+            self.solver.update_settings(verbose=False, **settings)
+            results = self.solver.solve(raise_error=False)
+        except Exception as exc:          # OSQP's own errors, as cvxpy reports them
+            return QPSolution(f"solver_error: {exc}")
+        self.q, self.l, self.u, self.a_values, self.last = q, l, u, a_values, results
+        status = self.status_map.get(results.info.status_val, cp.SOLVER_ERROR)
+        if status in cvxpy_settings.ERROR:
+            return QPSolution(f"solver_error: Solver 'OSQP' failed (status {status!r})")
+        present = status in cvxpy_settings.SOLUTION_PRESENT
+        for variable, col, size, moved in self.columns:
+            value = results.x[col:col + size].reshape(variable.shape, order="F")
+            variable.save_value((variable.project(value) if moved else value)
+                                if present else None)
+        cost = float(results.info.obj_val) + d if present else float("nan")
+        return QPSolution(str(status), cost, float(results.info.run_time),
+                          int(results.info.iter))

@@ -7,6 +7,9 @@ Measured on the data center (SF, from 1 January) in closed loop, horizon 24 step
 - **cvxpy's problem.solve, warm**: the same run again with the controller solving through
   ``problem.solve(solver=cp.OSQP, warm_start=True)``, what it did before :func:`qp.solve`
   skipped the steps of ``problem.solve`` it does not need: the baseline, same process;
+- **cvxpy's chain, warm**: the same run again with :class:`controllers.mpc.qp.DirectOSQP`
+  turned off, so every warm solve maps its parameters through cvxpy's solving chain
+  (``get_problem_data``, ``solve_via_data``, ``invert``): the previous :func:`qp.solve`;
 - **cold**: right after, the *same* QP through ``problem.solve`` with ``warm_start=False``:
   a fresh OSQP solver (new factorisation, no initial iterate). All see the same parameter
   values, so the comparison is per QP. The controller's own solver is separate from cvxpy's,
@@ -38,8 +41,10 @@ os.environ["OPENBLAS_NUM_THREADS"] = "1"
 import argparse              # noqa: E402
 import importlib             # noqa: E402
 import multiprocessing as mp  # noqa: E402
+import sys                   # noqa: E402
 import time                  # noqa: E402
 import warnings              # noqa: E402
+from pathlib import Path     # noqa: E402
 
 import cvxpy as cp           # noqa: E402
 import numpy as np           # noqa: E402
@@ -125,17 +130,23 @@ def _solve_through_problem(mpc, *, warm_start=True, solver_options=None):
     return mpc.solution.status
 
 
-def baseline_warm(days: float, horizon: int) -> float:
-    """Median warm solve, ms, with the controller solving through ``problem.solve``."""
+def baseline_warm(days: float, horizon: int, through: str = "problem.solve") -> float:
+    """Median warm solve, ms, with the controller solving through ``problem.solve``, or
+    through cvxpy's chain without :class:`~controllers.mpc.qp.DirectOSQP` (``"chain"``)."""
     module = importlib.import_module("controllers.mpc.linear")
-    saved, module.solve = module.solve, _solve_through_problem
+    qp = importlib.import_module("controllers.mpc.qp")
+    saved, saved_build = module.solve, qp.DirectOSQP.build
+    if through == "problem.solve":
+        module.solve = _solve_through_problem
+    else:
+        qp.DirectOSQP.build = classmethod(lambda cls, mpc, options: None)
     try:
         ctrl = LinearMPCController(horizon=horizon)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             toolkit.rollout("datacenter", ctrl, toolkit.Scenario(city="SF", days=days))
     finally:
-        module.solve = saved
+        module.solve, qp.DirectOSQP.build = saved, saved_build
     return float(np.median([e["solve_ms"] for e in ctrl.log if e["status"] != "warmup"]))
 
 
@@ -183,6 +194,8 @@ def main(argv=None):
                         help="nonlinear oracle run, days (default 0.5)")
     parser.add_argument("--busy", type=int, default=0,
                         help="busy-loop processes beside the linear MPC's run (default 0)")
+    parser.add_argument("--results", action="store_true",
+                        help="write benchmarks/results/mpc_speed.json")
     args = parser.parse_args(argv)
     print(f"load average before: {os.getloadavg()[0]:.2f} (2-core machine: ~0 means idle)")
     stop = mp.Event()
@@ -192,6 +205,8 @@ def main(argv=None):
     try:
         rows, n, ctrl = linear(args.days, args.horizon, args.operating_point)
         base = baseline_warm(args.days, args.horizon)
+        chain = baseline_warm(args.days, args.horizon, through="chain")
+        load = os.getloadavg()[0]
     finally:
         stop.set()
         for p in busy:
@@ -212,9 +227,32 @@ def main(argv=None):
     warm = rows[0][1]
     print(f"baseline, the controller through cvxpy's problem.solve: warm median {base:.2f} ms; "
           f"ratio baseline / qp.solve {base / warm:.2f} (same process)")
+    print(f"baseline, through cvxpy's chain without DirectOSQP: warm median {chain:.2f} ms; "
+          f"ratio {chain / warm:.2f} (same process)")
     verdict = "PASS" if warm <= TARGET_MS else "FAIL"
     print(f"target: linear MPC warm median <= {TARGET_MS:g} ms: {verdict} ({warm:.2f} ms)")
-    print(f"load average after: {os.getloadavg()[0]:.2f}")
+    print(f"load average during the runs: {load:.2f}, after: {os.getloadavg()[0]:.2f}")
+    if args.results:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from render_readme import write_results
+        table = [[name, med, p95, "" if np.isnan(it) else it] for name, med, p95, it in rows]
+        table += [["linear warm through cvxpy's chain (previous qp.solve)", chain, "", ""],
+                  ["linear warm through cvxpy's problem.solve", base, "", ""]]
+        write_results(
+            "mpc_speed", order=74, section="Speed", title="Model predictive control",
+            command="python benchmarks/mpc_speed.py --results"
+            + (f" --busy {args.busy}" if args.busy else ""),
+            columns=["what", "median ms", "p95 ms", "OSQP iterations"], rows=table,
+            formats={"median ms": ".2f", "p95 ms": ".2f", "OSQP iterations": ".0f"},
+            description=(f"`linear-mpc` on the embedded data center (SF), {args.days:g} days "
+                         f"= {n} steps, horizon {args.horizon}; the baselines ran in the same "
+                         f"process. {args.busy} busy-loop process(es) beside it; load average "
+                         f"{load:.2f} during the runs."),
+            notes=(f"Warm solves go straight to OSQP (`controllers.mpc.qp.DirectOSQP`): "
+                   f"{chain / warm:.2f}× faster than through cvxpy's chain and "
+                   f"{base / warm:.2f}× faster than `problem.solve`, with the same actions "
+                   f"to the bit (`tests/test_linear_mpc.py`). Target ≤ {TARGET_MS:g} ms: "
+                   f"{'met' if warm <= TARGET_MS else 'not met'}."))
     return 0
 
 

@@ -5,6 +5,7 @@ import torch
 
 from controllers.neural import (DynamicsModel, ShootingMPC, WindowDataset, fused, make_states,
                                 train)
+from controllers.neural.dynamics import torch_on_one_thread
 from plants.datacenter import DataCenterPlant
 from toy_planning import BEST_Z, PREV, ToyModel
 
@@ -201,8 +202,8 @@ def test_fused_kernel_blocks_and_threads_give_the_torch_kernels_numbers(rng):
     reference = model.rollout(*args, action_columns=slice(5, 9), kernel="torch")
     one = model.rollout(*args, action_columns=slice(5, 9), kernel="fused")
     # blocks are independent: one thread or two, the same numbers to the bit (the rollout's
-    # history part runs in torch, whose results depend on its thread count: held fixed)
-    with torch.inference_mode():
+    # history part runs in torch on one thread, as here)
+    with torch.inference_mode(), torch_on_one_thread(True):
         arrays = model._fused_arrays(*(torch.as_tensor(v, dtype=torch.float32) for v in args),
                                      slice(5, 9))
     for threads in (1, 2):

@@ -21,6 +21,7 @@ numpy arrays unless a method says otherwise.
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import threading
 import time
@@ -51,6 +52,20 @@ _WORKSPACES: dict = {}
 
 __all__ = ["ROLLOUT_METHODS", "ROLLOUT_KERNELS", "Normalizer", "WindowDataset", "DynamicsModel", "TrainReport", "train",
            "make_states", "resolve_device", "guarded_epoch"]
+
+
+@contextlib.contextmanager
+def torch_on_one_thread(active: bool):
+    """Torch's intra-op pool at one thread inside the block when ``active`` (restored after)."""
+    if not active:
+        yield
+        return
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
 
 
 def _workspace(device, **sizes) -> dict:
@@ -647,7 +662,8 @@ class DynamicsModel(nn.Module):
 
         workers = torch.get_num_threads() if threads is None else checks.count(threads,
                                                                                "threads")
-        arrays = self._fused_arrays(hs, ha, s0, actions, action_columns)
+        with torch_on_one_thread(True):   # no idle OpenMP workers spinning beside the kernel
+            arrays = self._fused_arrays(hs, ha, s0, actions, action_columns)
         return torch.from_numpy(fused.rollout_candidates(arrays, threads=workers))
 
     def _fused_arrays(self, hs, ha, s0, actions, action_columns) -> dict:

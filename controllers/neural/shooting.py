@@ -28,7 +28,6 @@ Two options go beyond the paper (both off by default, which is the paper's metho
 """
 from __future__ import annotations
 
-import contextlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,7 +38,7 @@ from plants.actions import delta_scale
 from plants.reward import RewardTerms
 from plants.spec import PlantSpec
 
-from .dynamics import ROLLOUT_KERNELS
+from .dynamics import ROLLOUT_KERNELS, torch_on_one_thread
 
 __all__ = ["ShootingMPC", "RewardTerms", "PlanResult", "SAMPLERS", "PESSIMISM"]
 
@@ -47,20 +46,6 @@ __all__ = ["ShootingMPC", "RewardTerms", "PlanResult", "SAMPLERS", "PESSIMISM"]
 SAMPLERS = ("uniform", "cem")
 #: ``ShootingMPC(pessimism=)``: how an ensemble's per-member scores are combined.
 PESSIMISM = ("worst", "mean-std", "mean")
-
-
-@contextlib.contextmanager
-def _torch_on_one_thread(active: bool):
-    """Torch's intra-op pool at one thread inside the block when ``active`` (restored after)."""
-    if not active:
-        yield
-        return
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(previous)
 
 
 @dataclass
@@ -370,7 +355,7 @@ class ShootingMPC:
         # the kernel gets the threads torch was allowed: torch's idle OpenMP workers would
         # otherwise spin on the same cores (measured: 136 ms a decision instead of 46 on 2).
         self._workers = torch.get_num_threads()
-        with torch.inference_mode(), _torch_on_one_thread(self._uses_fused()):
+        with torch.inference_mode(), torch_on_one_thread(self._uses_fused()):
             if z is None and self.sampler == "cem":
                 return self._plan_cem(*window)
             z = self.sample() if z is None else torch.as_tensor(

@@ -361,6 +361,10 @@ def test_slack_fallbacks_are_counted_in_the_kpi_table():
     assert np.isnan(rows.loc["pid", ["fallback_slack_steps", "fallback_plan_steps",
                                      "fallback_hold_steps"]].astype(float)).all()
     assert res.units()["kpis"]["fallback_slack_steps"] == "steps"
+    # the printed summary shows the kinds someone fell back on, and only those
+    summary = res.summary()
+    assert "fallback_slack_steps" in summary.columns
+    assert not {"fallback_plan_steps", "fallback_hold_steps"} & set(summary.columns)
 
 
 class _FlakyMPC(LinearMPCController):

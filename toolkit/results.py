@@ -19,7 +19,7 @@ import plants
 from plants.spec import PlantSpec
 from plants.spec_json import spec_from_json, spec_to_json
 
-from .metrics import add_regret, kpi_units
+from .metrics import add_regret, is_fallback_column, kpi_units
 from .plot_text import kpi_in_words, scenario_in_words
 from .trajectory import trajectory_units
 
@@ -111,11 +111,15 @@ class Results:
                 ) -> pd.DataFrame:
         """The KPI table indexed by plant, scenario and controller, with the main columns.
 
-        Regret columns appear only when an oracle was part of the comparison.
+        Regret columns appear only when an oracle was part of the comparison, and the
+        ``fallback_<kind>_steps`` counts (after the others) only where some controller fell
+        back.
         """
         cols = [c for c in columns if c in self.table.columns
                 and not (c in ("regret_vs_oracle", "comfort_regret_kh")
                          and self.table[c].isna().all())]
+        cols += [c for c in self.table.columns if is_fallback_column(c) and c not in cols
+                 and self.table[c].fillna(0).gt(0).any()]
         return self.table.set_index(ID_COLUMNS)[cols]
 
     # ---------------------------------------------------------------------------- plot

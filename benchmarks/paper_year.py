@@ -105,7 +105,7 @@ def main(argv=None) -> int:
                    + (f" --city {args.city}" if args.city != "SF" else "")
                    + (f" --days {args.days:g}" if args.days != 365 else "")
                    + (f" --threads {args.threads}" if args.threads != 2 else ""))
-        write_results("paper_year", order=74, section="Speed",
+        write_results("paper_year", order=73, section="Speed",
                       title="The paper's year for one city", command=command,
                       columns=["what", "figure"], rows=rows,
                       description=(f"`mbrl` at the paper's sizes ({args.threads} torch "

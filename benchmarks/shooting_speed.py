@@ -50,6 +50,9 @@ from controllers.neural import DynamicsModel, ShootingMPC, WindowDataset  # noqa
 from plants.datacenter import DataCenterPlant  # noqa: E402
 from toolkit.threads import torch_threads  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from render_readme import cpu_ticks, steal_share, write_results  # noqa: E402
+
 TARGET_MS = 12.0          # issue 15: the decision at the paper's size on 2 cores
 TARGET_SHARE = 0.30       # ... at ≥ 30 % of torch.mm's GFLOP/s in the same run
 
@@ -276,6 +279,7 @@ def measure(args) -> int:
     print(f"shooting MPC decision latency: K={args.candidates} H={args.horizon} W={W} "
           f"hidden={args.hidden}, torch {torch.__version__}, {args.threads} thread(s), "
           f"{os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+    ticks = cpu_ticks()
     peak = matmul_gflops()
     print(f"plain torch.mm 2048x2048 float32: {peak:.1f} GFLOP/s")
     t0 = time.perf_counter()
@@ -351,15 +355,15 @@ def measure(args) -> int:
     else:
         print("  no CUDA device here: the GPU figure is not measured")
     load = os.getloadavg()
-    print(f"load average at the end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+    stolen = steal_share(ticks, cpu_ticks())
+    print(f"load average at the end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; CPU time "
+          f"stolen by the hypervisor during the run: {100 * stolen:.1f} %")
     share = decisions["incremental, fused"][1] / peak
     ok = fused_ms <= TARGET_MS and share >= TARGET_SHARE
     print(f"{'PASS' if ok else 'FAIL'}: fused incremental decision {fused_ms:.2f} ms (target "
           f"≤ {TARGET_MS:.0f} ms) at {100 * share:.0f} % of torch.mm (target ≥ "
           f"{100 * TARGET_SHARE:.0f} %)")
     if args.results:
-        sys.path.insert(0, str(Path(__file__).resolve().parent))
-        from render_readme import write_results
         write_results(
             "shooting_speed", order=72, section="Speed", title="Random-shooting decision",
             command="python benchmarks/shooting_speed.py --results"
@@ -375,7 +379,8 @@ def measure(args) -> int:
             notes=(f"Target (issue 15): ≤ {TARGET_MS:.0f} ms at ≥ {100 * TARGET_SHARE:.0f} % "
                    f"of `torch.mm`: {'met' if ok else 'not met'}. "
                    + ("" if cuda is not None else "No CUDA device on the measuring machine. ")
-                   + f"Load average at the end {load[0]:.2f}."))
+                   + f"Load average at the end {load[0]:.2f}; {100 * stolen:.1f} % of the "
+                   "CPU time was stolen by the hypervisor."))
     return 0 if ok else 1
 
 

@@ -139,7 +139,7 @@ def baseline_warm(days: float, horizon: int, through: str = "problem.solve") -> 
     if through == "problem.solve":
         module.solve = _solve_through_problem
     else:
-        qp.DirectOSQP.build = classmethod(lambda cls, mpc, options: None)
+        qp.DirectOSQP.build = classmethod(lambda cls, mpc: None)
     try:
         ctrl = LinearMPCController(horizon=horizon)
         with warnings.catch_warnings():

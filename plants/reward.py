@@ -101,15 +101,7 @@ class RewardTerms:
 
     def value(self, temps, total_power: float) -> float:
         """The reward of one step from its zone temperatures and total power (W): the sum of
-        :meth:`terms`.
-
-        Parameters
-        ----------
-        temps : sequence of float
-            The comfort observations, in the order of :attr:`temperatures`.
-        total_power : float
-            Sum of the power observations over the step, W.
-        """
+        :meth:`terms`, whose parameters these are."""
         comfort, energy = self.terms(temps, total_power)
         return comfort + energy     # = comfort - λP·P, to the last bit
 

@@ -505,7 +505,7 @@ def test_warm_solves_go_straight_to_osqp_with_cvxpys_numbers(monkeypatch, object
     options = {"objective": objective}
     direct, fast = _linear_mpc_run(**options)
     assert isinstance(direct.mpc.direct, qp.DirectOSQP)
-    monkeypatch.setattr(qp.DirectOSQP, "build", classmethod(lambda cls, mpc, options: None))
+    monkeypatch.setattr(qp.DirectOSQP, "build", classmethod(lambda cls, mpc: None))
     through_cvxpy, reference = _linear_mpc_run(**options)
     assert through_cvxpy.mpc.direct is False
     np.testing.assert_array_equal(fast, reference)

@@ -287,7 +287,7 @@ def solve(mpc: MPCProblem, *, warm_start: bool = True, solver_options=None) -> s
     options.update(solver_options or {})
     if warm_start and mpc.solution is not None and mpc.solver_cache:
         if mpc.direct is None:          # after the first solve: OSQP is set up and warm
-            mpc.direct = DirectOSQP.build(mpc, options) or False
+            mpc.direct = DirectOSQP.build(mpc) or False
         if mpc.direct:
             mpc.solution = mpc.direct.solve(mpc, options)
             return mpc.solution.status
@@ -349,7 +349,7 @@ class DirectOSQP:
 
     # ------------------------------------------------------------------ building
     @classmethod
-    def build(cls, mpc: MPCProblem, options: dict) -> "DirectOSQP | None":
+    def build(cls, mpc: MPCProblem) -> "DirectOSQP | None":
         """The direct path of ``mpc`` after its first solve, or None where it cannot be."""
         import scipy.sparse as sp
 
@@ -379,29 +379,26 @@ class DirectOSQP:
             # entries of the cone matrix by column (CSC): matrix entries, then the offset b
             col_of = np.repeat(np.arange(shape[1]), np.diff(indptr))
             in_matrix = col_of < n
-            rows, cols = indices[in_matrix], col_of[in_matrix]
-            order = np.flatnonzero(in_matrix)[np.lexsort((rows, cols))]   # OSQP's CSC order
+            order = np.flatnonzero(in_matrix)[np.lexsort((indices[in_matrix],
+                                                          col_of[in_matrix]))]  # CSC order
             sorted_rows = indices[order]
             sign = np.where(sorted_rows < n_eq, 1.0, -1.0)
-            counts = np.bincount(col_of[order], minlength=n)
-            A_pattern = sp.csc_matrix((np.ones(len(order)), sorted_rows,
-                                       np.concatenate([[0], np.cumsum(counts)])), shape=(m, n))
             offset_index = np.flatnonzero(~in_matrix)
-            offset_rows = indices[offset_index]
             direct = cls(solver, chain.solver.STATUS_MAP, theta_slots, sp.csr_array(T_A),
-                         order, sign, (m, n), n_eq, offset_rows, offset_index,
+                         order, sign, (m, n), n_eq, indices[offset_index], offset_index,
                          sp.csr_array(prog.q), columns)
+            # OSQP was set up with cvxpy's matrix: the map must give its pattern and, for the
+            # current parameters, exactly cvxpy's values and vectors
             q, _, a_values, l, u = direct._data(mpc)
             cvx_A = sp.csc_matrix(sp.vstack([data["A"], data["F"]]))
-            mine = sp.csc_matrix((a_values, A_pattern.indices, A_pattern.indptr), shape=(m, n))
+            indptr_mine = np.concatenate([[0], np.cumsum(np.bincount(col_of[order],
+                                                                     minlength=n))])
             cvx_l = np.concatenate([data["b"], np.full(len(data["G"]), -np.inf)])
             cvx_u = np.concatenate([data["b"], data["G"]])
-            if (abs(mine - cvx_A).max() != 0.0 or not np.array_equal(q, data["q"])
-                    or not np.array_equal(l, cvx_l) or not np.array_equal(u, cvx_u)):
-                return None
-            # OSQP is set up with cvxpy's matrix; ours must have its pattern to update it
-            if not (np.array_equal(A_pattern.indptr, cvx_A.indptr)
-                    and np.array_equal(A_pattern.indices, cvx_A.indices)):
+            if not (np.array_equal(indptr_mine, cvx_A.indptr)
+                    and np.array_equal(sorted_rows, cvx_A.indices)
+                    and np.array_equal(a_values, cvx_A.data) and np.array_equal(q, data["q"])
+                    and np.array_equal(l, cvx_l) and np.array_equal(u, cvx_u)):
                 return None
             direct.q, direct.l, direct.u = (np.asarray(held[k], float) for k in ("q", "l", "u"))
             direct.a_values = np.asarray(held["Ax"].data, float)

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import select
 import signal
 import sys
 import time
@@ -53,13 +54,31 @@ STOP = b""
 SPIN_S = 1e-3
 
 
-def _poll_briefly(conn) -> None:
-    """Poll ``conn`` for up to :data:`SPIN_S`, returning as soon as a message is there."""
+def _readiness_check(conn) -> Callable[[], bool]:
+    """A cheap "is there something to read on ``conn``?" for the polling loop.
+
+    ``Connection.poll(0)`` builds a selector on every call (about 15 µs, which is the
+    latency it adds to each message); one ``select.poll`` object registered once answers in
+    well under a microsecond. A closed pipe counts as readable, so the read that follows
+    reports it. Where ``select.poll`` or the descriptor is missing (Windows), ``poll(0)``.
+    """
+    try:
+        poller = select.poll()
+        poller.register(conn.fileno(), select.POLLIN)
+    except (AttributeError, OSError, ValueError):
+        return lambda: conn.poll(0)
+    return lambda: bool(poller.poll(0))
+
+
+def _poll_briefly(ready: Callable[[], bool]) -> bool:
+    """Poll with ``ready`` for up to :data:`SPIN_S`; whether something came to read."""
     if SPIN_S <= 0:
-        return
+        return False
     deadline = time.perf_counter() + SPIN_S
-    while not conn.poll(0) and time.perf_counter() < deadline:
-        pass
+    while not ready():
+        if time.perf_counter() >= deadline:
+            return False
+    return True
 
 
 class ProcessDied(RuntimeError):
@@ -119,6 +138,7 @@ class ParentLink:
         context = multiprocessing.get_context(START_METHOD)
         self.name = name
         self.conn, self._child_end = context.Pipe()
+        self._readable = _readiness_check(self.conn)
         # A daemon: multiprocessing terminates it when this process exits without closing it.
         self.process = context.Process(target=_bootstrap, name=name, daemon=True,
                                        args=(self._child_end, self.conn, target, args))
@@ -147,10 +167,10 @@ class ParentLink:
             The child ended without a message (its message says how).
         """
         try:
-            _poll_briefly(self.conn)
+            arrived = _poll_briefly(self._readable)
         except (EOFError, OSError):
-            pass                        # a closed pipe: the wait below says why
-        ready = wait([self.conn, self.process.sentinel], timeout)
+            arrived = False             # a closed pipe: the wait below says why
+        ready = [self.conn] if arrived else wait([self.conn, self.process.sentinel], timeout)
         if not ready:
             raise TimeoutError(f"{self.name} did not answer within {timeout:g} s")
         # A message written just before the child exited is still read.
@@ -197,11 +217,12 @@ class ChildLink:
     def __init__(self, conn):
         self.conn = conn
         self.orphaned = False
+        self._readable = _readiness_check(conn)
 
     def receive(self) -> bytes | None:
         """The parent's next message; None when it asks to stop or is gone."""
         try:
-            _poll_briefly(self.conn)
+            _poll_briefly(self._readable)
             message = self.conn.recv_bytes()
         except (EOFError, OSError):
             self.orphaned = True

@@ -207,3 +207,22 @@ def test_it_power_follows_the_cpu_loading_of_the_same_step():
     same_step = np.corrcoef(dp, dl)[0, 1]
     one_late = np.corrcoef(dp[1:], dl[:-1])[0, 1]
     assert same_step > 0.9 and same_step > one_late
+
+
+def test_zone_temperatures_observed_after_a_step_answer_that_steps_action():
+    # EnergyPlus reports the zone's mean air temperature in its zone reporting, after the
+    # system timestep's: read any earlier, the observation of step k is step k-1's zone.
+    def zone_temps(action_at_10):
+        env = plants.make("datacenter-eplus", city="SF", days=1)
+        env.reset(seed=0)
+        temps = []
+        for k in range(12):
+            obs, *_ = env.step(action_at_10 if k == 10 else HOLD)
+            temps.append(obs[1:3])
+        env.close()
+        return np.array(temps)
+
+    base = zone_temps(HOLD)
+    colder = zone_temps(np.array([13.5, 13.5, 7.0, 7.0]))
+    assert np.array_equal(base[:10], colder[:10])
+    assert np.all(colder[10] < base[10] - 0.5)      # the same step's observation, °C

@@ -465,16 +465,17 @@ class _EnergyPlusRun:
         self.handles = None
         self.in_run_period = False
         self.step = -1              # zone timestep being simulated (-1: before the first)
-        self.action = None
-        self.sums = np.zeros(len(self.variables))
-        self.hours = 0.0
+        self.action = None          # this step's action (a list), or _BUILDING_CONTROL
 
     def callbacks(self) -> dict:
-        """The callbacks, by the name of the ``api.runtime`` function that registers each."""
-        return {"callback_begin_zone_timestep_before_init_heat_balance":
-                self._on_zone_timestep_begin,
+        """The callbacks, by the name of the ``api.runtime`` function that registers each.
+
+        Three, because a C-to-Python call is a cost of every step: the start of the first zone
+        timestep (the first action), the predictor (the set points) and the end of each zone
+        timestep (observe, then take the next action).
+        """
+        return {"callback_begin_zone_timestep_before_init_heat_balance": self._on_first_step,
                 "callback_after_predictor_after_hvac_managers": self._on_predictor,
-                "callback_end_system_timestep_after_hvac_reporting": self._on_system_timestep,
                 "callback_end_zone_timestep_after_zone_reporting": self._on_zone_timestep}
 
     def run(self) -> None:
@@ -560,40 +561,48 @@ class _EnergyPlusRun:
         return np.array([get(state, h) if h >= 0 else np.nan
                          for h in self.handles["variables"]])
 
-    def _on_zone_timestep_begin(self, state) -> None:
-        """Take the next action before the heat balance, so this step's IT gains follow it."""
-        if not self._ready(state):
+    def _on_first_step(self, state) -> None:
+        """Before the first heat balance of the run period: the first observation and action.
+
+        Every later action is taken at the end of the step before (:meth:`_on_zone_timestep`).
+        """
+        if self.step >= 0 or not self._ready(state):
             return
         try:
-            if self.handles is None:
-                self._bind(state)
-            if self.step < 0:
-                self.link.send(_OBS + self._read(state).tobytes())
-            self.step += 1
-            if self.step >= self.n_steps:
-                self._stop(state)
-                return
-            # No timeout: a controller may think as long as it needs.
-            message = self.link.receive()
-            if message is None:         # the plant stops us, or is gone
-                self._stop(state)
-                return
-            action = (_BUILDING_CONTROL if message[:1] == _OWN
-                      else np.frombuffer(message, offset=1))
-            self.action = action
-            self.sums[:] = 0.0
-            self.hours = 0.0
-            set_ = self._set
-            set_(state, self.handles["schedule"], float(self.loading[self.step]))
-            if action is _BUILDING_CONTROL:
-                reset = self.api.exchange.reset_actuator
-                for h in self.handles["fans"]:      # hand the fans back to the VAV boxes
-                    reset(state, h)
-                return
-            for i in range(2):      # fan flows persist; node set points do not (see below)
-                set_(state, self.handles["fans"][i], float(action[2 + i]))
+            self._bind(state)
+            self.link.send(_OBS + self._read(state).tobytes())
+            self._take_action(state)
         except Exception as exc:
             self._fail(exc, state)
+
+    def _take_action(self, state) -> None:
+        """Wait for the plant's next message and write what holds for the whole next step.
+
+        The CPU loading schedule and the fan flows keep an actuated value until it is reset,
+        so writing them after the previous step's reporting is the same as writing them
+        before this step's heat balance, and saves a callback a step.
+        """
+        self.step += 1
+        if self.step >= self.n_steps:
+            self._stop(state)
+            return
+        # No timeout: a controller may think as long as it needs.
+        message = self.link.receive()
+        if message is None:         # the plant stops us, or is gone
+            self._stop(state)
+            return
+        action = (_BUILDING_CONTROL if message[:1] == _OWN
+                  else np.frombuffer(message, offset=1).tolist())
+        self.action = action
+        set_ = self._set
+        set_(state, self.handles["schedule"], float(self.loading[self.step]))
+        if action is _BUILDING_CONTROL:
+            reset = self.api.exchange.reset_actuator
+            for h in self.handles["fans"]:      # hand the fans back to the VAV boxes
+                reset(state, h)
+            return
+        for h, flow in zip(self.handles["fans"], action[2:]):
+            set_(state, h, flow)    # fan flows persist; node set points do not (see below)
 
     def _on_predictor(self, state) -> None:
         """Write the supply set points: set-point managers overwrite them every system step."""
@@ -601,31 +610,29 @@ class _EnergyPlusRun:
             return
         try:
             get, set_ = self._get, self._set
-            variables = self.handles["variables"]
+            variables, handles = self.handles["variables"], self.handles
             for i in range(2):
-                setpoint, flow = float(self.action[i]), float(self.action[2 + i])
-                for h in self.handles["nodes"][i]:
+                setpoint, flow = self.action[i], self.action[2 + i]
+                for h in handles["nodes"][i]:
                     set_(state, h, setpoint)
                 fan_rise = get(state, variables[5 + i]) / max(flow * _AIR_CP, 1e-6)
-                set_(state, self.handles["mixed"][i], setpoint - fan_rise)
+                set_(state, handles["mixed"][i], setpoint - fan_rise)
         except Exception as exc:
             self._fail(exc, state)
 
-    def _on_system_timestep(self, state) -> None:
-        if self.step < 0 or self.action is None or not self._ready(state):
-            return
-        dt = self.api.exchange.system_time_step(state)
-        self.sums += self._read(state) * dt
-        self.hours += dt
-
     def _on_zone_timestep(self, state) -> None:
+        """End of a zone timestep: hand back what was observed, then take the next action.
+
+        :func:`prepare_model` makes the system timestep the zone timestep, so the values now
+        are the step's (no averaging over system timesteps).
+        """
         if self.step < 0 or self.action is None or not self._ready(state):
             return
-        if self.hours <= 0:
-            self._fail(EnergyPlusError(f"zone timestep {self.step} had no system timestep"),
-                       state)
-            return
-        self.link.send(_OBS + (self.sums / self.hours).tobytes())
+        try:
+            self.link.send(_OBS + self._read(state).tobytes())
+            self._take_action(state)
+        except Exception as exc:
+            self._fail(exc, state)
 
     def _fail(self, exc: Exception, state) -> None:
         text = str(exc) if isinstance(exc, EnergyPlusError) else \

@@ -209,9 +209,11 @@ def test_it_power_follows_the_cpu_loading_of_the_same_step():
     assert same_step > 0.9 and same_step > one_late
 
 
-def test_zone_temperatures_observed_after_a_step_answer_that_steps_action():
-    # EnergyPlus reports the zone's mean air temperature in its zone reporting, after the
-    # system timestep's: read any earlier, the observation of step k is step k-1's zone.
+def test_zone_temperatures_answer_a_supply_move_one_step_later_not_two():
+    # The room's supply passes its supply plenum, a zone EnergyPlus solves after the HVAC
+    # step, so a colder supply at step k reaches the room in step k + 1. The room's mean
+    # air temperature is reported in the zone reporting: read after the system timestep's
+    # reporting instead, it is the step before's, and the move would show at k + 2.
     def zone_temps(action_at_10):
         env = plants.make("datacenter-eplus", city="SF", days=1)
         env.reset(seed=0)
@@ -224,5 +226,5 @@ def test_zone_temperatures_observed_after_a_step_answer_that_steps_action():
 
     base = zone_temps(HOLD)
     colder = zone_temps(np.array([13.5, 13.5, 7.0, 7.0]))
-    assert np.array_equal(base[:10], colder[:10])
-    assert np.all(colder[10] < base[10] - 0.5)      # the same step's observation, °C
+    assert np.array_equal(base[:11], colder[:11])
+    assert np.all(colder[11] < base[11] - 0.5)      # °C

@@ -471,8 +471,8 @@ class _EnergyPlusRun:
         """The callbacks, by the name of the ``api.runtime`` function that registers each.
 
         Three, because a C-to-Python call is a cost of every step: the start of the first zone
-        timestep (the first action), the predictor (the set points) and the end of each zone
-        timestep (observe, then take the next action).
+        timestep (the first observation), the predictor (take the action, write it) and the
+        end of each zone timestep (observe).
         """
         return {"callback_begin_zone_timestep_before_init_heat_balance": self._on_first_step,
                 "callback_after_predictor_after_hvac_managers": self._on_predictor,
@@ -562,53 +562,74 @@ class _EnergyPlusRun:
                          for h in self.handles["variables"]])
 
     def _on_first_step(self, state) -> None:
-        """Before the first heat balance of the run period: the first observation and action.
-
-        Every later action is taken at the end of the step before (:meth:`_on_zone_timestep`).
-        """
+        """Before the first heat balance of the run period: the first observation."""
         if self.step >= 0 or not self._ready(state):
             return
         try:
             self._bind(state)
             self.link.send(_OBS + self._read(state).tobytes())
-            self._take_action(state)
+            self._next_step(state)
         except Exception as exc:
             self._fail(exc, state)
 
-    def _take_action(self, state) -> None:
-        """Wait for the plant's next message and write what holds for the whole next step.
+    def _on_zone_timestep(self, state) -> None:
+        """End of a zone timestep: hand back what was observed, and go on to the next step.
 
-        The CPU loading schedule and the fan flows keep an actuated value until it is reset,
-        so writing them after the previous step's reporting is the same as writing them
-        before this step's heat balance, and saves a callback a step.
+        :func:`prepare_model` makes the system timestep the zone timestep, so the values now
+        are the step's (no averaging over system timesteps).
+        """
+        if self.step < 0 or not self._ready(state):
+            return
+        if self.action is None:
+            self._fail(EnergyPlusError(f"zone timestep {self.step} simulated no HVAC step, so "
+                                       "it took no action"), state)
+            return
+        try:
+            self.link.send(_OBS + self._read(state).tobytes())
+            self._next_step(state)
+        except Exception as exc:
+            self._fail(exc, state)
+
+    def _next_step(self, state) -> None:
+        """Start the next step: write its CPU loading, which the heat balance needs first.
+
+        The loading is the scenario's, known beforehand, so EnergyPlus goes on with the
+        step's heat balance while the plant and its controller work out the action, which
+        :meth:`_on_predictor` takes (the heat balance does not depend on it).
         """
         self.step += 1
+        self.action = None
         if self.step >= self.n_steps:
             self._stop(state)
             return
-        # No timeout: a controller may think as long as it needs.
-        message = self.link.receive()
-        if message is None:         # the plant stops us, or is gone
-            self._stop(state)
-            return
-        action = (_BUILDING_CONTROL if message[:1] == _OWN
-                  else np.frombuffer(message, offset=1).tolist())
-        self.action = action
-        set_ = self._set
-        set_(state, self.handles["schedule"], float(self.loading[self.step]))
-        if action is _BUILDING_CONTROL:
-            reset = self.api.exchange.reset_actuator
-            for h in self.handles["fans"]:      # hand the fans back to the VAV boxes
-                reset(state, h)
-            return
-        for h, flow in zip(self.handles["fans"], action[2:]):
-            set_(state, h, flow)    # fan flows persist; node set points do not (see below)
+        self._set(state, self.handles["schedule"], float(self.loading[self.step]))
 
     def _on_predictor(self, state) -> None:
-        """Write the supply set points: set-point managers overwrite them every system step."""
-        if self.action is None or self.action is _BUILDING_CONTROL or not self._ready(state):
+        """Take the step's action and write it, before the HVAC is simulated.
+
+        The set points are written on every call: the set-point managers overwrite them
+        every system timestep. The fan flows keep an actuated value until it is reset.
+        """
+        if self.step < 0 or not self._ready(state):
             return
         try:
+            if self.action is None:
+                # No timeout: a controller may think as long as it needs.
+                message = self.link.receive()
+                if message is None:         # the plant stops us, or is gone
+                    self._stop(state)
+                    return
+                if message[:1] == _OWN:
+                    self.action = _BUILDING_CONTROL
+                    reset = self.api.exchange.reset_actuator
+                    for h in self.handles["fans"]:      # hand the fans back to the VAV boxes
+                        reset(state, h)
+                    return
+                self.action = np.frombuffer(message, offset=1).tolist()
+                for h, flow in zip(self.handles["fans"], self.action[2:]):
+                    self._set(state, h, flow)
+            if self.action is _BUILDING_CONTROL:
+                return
             get, set_ = self._get, self._set
             variables, handles = self.handles["variables"], self.handles
             for i in range(2):
@@ -617,20 +638,6 @@ class _EnergyPlusRun:
                     set_(state, h, setpoint)
                 fan_rise = get(state, variables[5 + i]) / max(flow * _AIR_CP, 1e-6)
                 set_(state, handles["mixed"][i], setpoint - fan_rise)
-        except Exception as exc:
-            self._fail(exc, state)
-
-    def _on_zone_timestep(self, state) -> None:
-        """End of a zone timestep: hand back what was observed, then take the next action.
-
-        :func:`prepare_model` makes the system timestep the zone timestep, so the values now
-        are the step's (no averaging over system timesteps).
-        """
-        if self.step < 0 or self.action is None or not self._ready(state):
-            return
-        try:
-            self.link.send(_OBS + self._read(state).tobytes())
-            self._take_action(state)
         except Exception as exc:
             self._fail(exc, state)
 
@@ -800,9 +807,11 @@ class DataCenterEplusPlant(PlantEnv):
                 "air_starvation": AIR_STARVATION_TEXT["ignore"]}
 
     def _checked(self, obs, where):
-        if not np.all(np.isfinite(obs)):
+        try:
+            return super()._checked(obs, where)
+        except FloatingPointError:      # a non-finite observation ends the simulation too
             self._stop()
-        return super()._checked(obs, where)
+            raise
 
     def _stop(self):
         if getattr(self, "_sim", None) is not None:

@@ -267,8 +267,9 @@ def run_callbacks_inline(days: int) -> dict:
         def send(self, message):
             self.observations += 1
 
-    spent = {"begin": 0.0, "predictor": 0.0, "system": 0.0, "zone": 0.0}
-    calls = {"begin": 0, "predictor": 0, "system": 0, "zone": 0}
+    # The plant's callbacks, in the order of _EnergyPlusRun.callbacks().
+    spent = {"first step": 0.0, "predictor (the action)": 0.0, "zone end (observe)": 0.0}
+    calls = dict.fromkeys(spent, 0)
 
     def timed_callback(key, method):
         def callback(state):
@@ -372,8 +373,7 @@ def diagnose(days: int, epw_gz: str, plain: tuple, api: tuple) -> None:
     c_inline, c_cb = inline["cpu"], inline["callbacks"]
     print(f"the plant's callbacks in this process, no pipe: {inline['elapsed']:.2f} s wall, "
           f"{c_inline:.2f} s CPU = EnergyPlus {c_inline - c_cb:.2f} + callbacks {c_cb:.2f}; "
-          f"{calls['begin'] / steps:.2f} zone-timestep starts (where the action is taken) per "
-          "zone timestep; all calls, sizing and warm-up included: "
+          "all calls, sizing and warm-up included: "
           + ", ".join(f"{k} {calls[k]} ({spent[k]:.2f} s CPU)" for k in spent))
     c_plain, c_api = statistics.median(plain[1]), statistics.median(api[1])
     w_api = statistics.median(api[0])

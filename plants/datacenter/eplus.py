@@ -9,16 +9,19 @@ model with the same zone, fan and node names (``model=``). It shares the embedde
 loading, reward), so every controller and :func:`toolkit.compare` run unchanged and the two
 simulators can be compared in one table.
 
-How a step works: EnergyPlus runs in a child process of the plant. In the callback before
-each 15-minute zone timestep's heat balance it takes the next action (waiting as long as the
-controller thinks), then writes the supply-fan mass flows and the CPU loading schedule (the scenario's
-seeded loading); after the predictor and the HVAC managers it writes the supply-air set points
-of the four component outlet nodes (and the mixed-air node, less the fan's heat). An action of
-``None`` (:meth:`DataCenterEplusPlant.step_building_control`) writes nothing: the building's
-own set-point managers, thermostats and VAV boxes run it. Every system timestep it accumulates
-the observed variables weighted by the timestep length, and at the end of the zone timestep it
-hands their interval averages back over a pipe (:mod:`plants.child_process`). A fresh
-process, EnergyPlus state and output folder serve each episode and are deleted afterwards; a
+How a step works: EnergyPlus runs in a child process of the plant. Each 15-minute zone
+timestep is one HVAC step (:func:`prepare_model`). At the end of a zone timestep, after
+EnergyPlus's zone reporting, the callback reads the observed variables and hands them to the
+plant over a pipe, then writes the next step's CPU loading schedule (the scenario's seeded
+loading, known beforehand). EnergyPlus goes on with the next step's heat balance while the
+plant and its controller work out the action; after the predictor and the HVAC managers the
+callback takes the action (waiting as long as the controller thinks) and writes the
+supply-fan mass flows and the supply-air set points of the four component outlet nodes (and
+the mixed-air node, less the fan's heat). An action of ``None``
+(:meth:`DataCenterEplusPlant.step_building_control`) writes nothing: the building's own
+set-point managers, thermostats and VAV boxes run it. The zone temperatures must be read
+after the zone reporting: read after the system timestep's, they are the step before's.
+The pipe is :mod:`plants.child_process`'s. A fresh process, EnergyPlus state and output folder serve each episode and are deleted afterwards; a
 severe or fatal EnergyPlus error becomes :class:`EnergyPlusError` with the tail of the error
 file, and so does EnergyPlus's process dying (a segfault on a malformed model: the message says
 how it ended); the plant's waits for EnergyPlus have a timeout; :meth:`close` stops a running
@@ -29,10 +32,12 @@ process is gone.
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import shutil
 import signal
+import struct
 import subprocess
 import sys
 import tempfile
@@ -551,15 +556,20 @@ class _EnergyPlusRun:
                                   "drives: " + "; ".join(missing))
         self.handles = {"variables": variables, "nodes": nodes, "mixed": mixed,
                         "fans": fans, "schedule": schedule}
+        # What a step writes, per zone: its set-point nodes, its mixed-air node and the
+        # variable of its fan's power (for the fan's heat).
+        self._zones = tuple((tuple(nodes[i]), mixed[i], variables[5 + i]) for i in range(2))
+        self._pack = struct.Struct(f"=c{len(variables)}d").pack    # _OBS and the values
         # The raw ctypes entry points: the documented wrappers re-check their arguments'
         # types on every call, which cost more than EnergyPlus itself over a year of steps.
         self._get = ex.api.getVariableValue
         self._set = ex.api.setActuatorValue
 
-    def _read(self, state) -> np.ndarray:
+    def _observation(self, state) -> bytes:
+        """The message of the observed variables now (NaN for a missing optional one)."""
         get = self._get
-        return np.array([get(state, h) if h >= 0 else np.nan
-                         for h in self.handles["variables"]])
+        return self._pack(_OBS, *[get(state, h) if h >= 0 else math.nan
+                                  for h in self.handles["variables"]])
 
     def _on_first_step(self, state) -> None:
         """Before the first heat balance of the run period: the first observation."""
@@ -567,7 +577,7 @@ class _EnergyPlusRun:
             return
         try:
             self._bind(state)
-            self.link.send(_OBS + self._read(state).tobytes())
+            self.link.send(self._observation(state))
             self._next_step(state)
         except Exception as exc:
             self._fail(exc, state)
@@ -585,7 +595,7 @@ class _EnergyPlusRun:
                                        "it took no action"), state)
             return
         try:
-            self.link.send(_OBS + self._read(state).tobytes())
+            self.link.send(self._observation(state))
             self._next_step(state)
         except Exception as exc:
             self._fail(exc, state)
@@ -630,14 +640,12 @@ class _EnergyPlusRun:
                     self._set(state, h, flow)
             if self.action is _BUILDING_CONTROL:
                 return
-            get, set_ = self._get, self._set
-            variables, handles = self.handles["variables"], self.handles
-            for i in range(2):
-                setpoint, flow = self.action[i], self.action[2 + i]
-                for h in handles["nodes"][i]:
+            get, set_, action = self._get, self._set, self.action
+            for setpoint, flow, (nodes, mixed, fan_power) in zip(action, action[2:], self._zones):
+                for h in nodes:
                     set_(state, h, setpoint)
-                fan_rise = get(state, variables[5 + i]) / max(flow * _AIR_CP, 1e-6)
-                set_(state, handles["mixed"][i], setpoint - fan_rise)
+                fan_rise = get(state, fan_power) / max(flow * _AIR_CP, 1e-6)
+                set_(state, mixed, setpoint - fan_rise)
         except Exception as exc:
             self._fail(exc, state)
 

@@ -1,6 +1,8 @@
 """What the gymnasium API costs on top of EnergyPlus: the same year, plain and stepped.
 
-Measured, each as the median of ``--repeats`` runs timed with ``time.perf_counter``:
+Measured in ``--repeats`` rounds, each round one run of each kind in turn (so that the
+machine's drifts fall on all alike), timed with ``time.perf_counter``; the ratio is the
+median of the rounds' own ratios:
 
 - *plain*: EnergyPlus alone on the default building (the official example,
   :mod:`plants.datacenter.building`), prepared as the
@@ -137,18 +139,34 @@ def cpu_time() -> float:
     return time.process_time() + children.ru_utime + children.ru_stime
 
 
-def timed(label: str, run, repeats: int) -> tuple[list[float], list[float]]:
-    """Wall times (perf_counter) and CPU times (:func:`cpu_time`) of ``repeats`` runs, s."""
-    walls, cpus = [], []
+def timed_rounds(runs: dict, repeats: int) -> dict:
+    """Wall times (perf_counter) and CPU times (:func:`cpu_time`) of each of ``runs``, s.
+
+    The runs take turns, round after round, so that a slow phase of the machine (its speed
+    drifts by tens of percent within minutes here) falls on all of them alike and the ratios
+    of one round's runs hold. Returns ``{label: (walls, cpus)}``.
+    """
+    times = {label: ([], []) for label in runs}
     for i in range(repeats):
-        gc.collect()
-        c0, t0 = cpu_time(), time.perf_counter()
-        run()
-        walls.append(time.perf_counter() - t0)
-        cpus.append(cpu_time() - c0)
-        print(f"  {label} run {i + 1}/{repeats}: {walls[-1]:7.2f} s wall, {cpus[-1]:7.2f} s CPU"
-              f"   (RSS now {rss_mib():6.1f} MiB)", flush=True)
-    return walls, cpus
+        for label, run in runs.items():
+            gc.collect()
+            c0, t0 = cpu_time(), time.perf_counter()
+            run()
+            walls, cpus = times[label]
+            walls.append(time.perf_counter() - t0)
+            cpus.append(cpu_time() - c0)
+            print(f"  round {i + 1}/{repeats}, {label:<20}: {walls[-1]:7.2f} s wall, "
+                  f"{cpus[-1]:7.2f} s CPU   (RSS now {rss_mib():6.1f} MiB)", flush=True)
+    return times
+
+
+def run_api_blocking(days: int) -> int:
+    """:func:`run_api` with the pipe's waits blocking at once (no polling first)."""
+    spin, child_process.SPIN_S = child_process.SPIN_S, 0.0
+    try:
+        return run_api(days)
+    finally:
+        child_process.SPIN_S = spin
 
 
 def load_line() -> str:
@@ -395,7 +413,7 @@ def main(argv=None):
     parser.add_argument("--days", type=int, default=365, help="simulated days (default 365)")
     parser.add_argument("--results", action="store_true",
                         help="write benchmarks/results/eplus_speed.json")
-    parser.add_argument("--repeats", type=int, default=3, help="runs of each (default 3)")
+    parser.add_argument("--repeats", type=int, default=3, help="rounds, one run of each kind per round (default 3)")
     parser.add_argument("--profile", action="store_true",
                         help="also diagnose and cProfile (always done when the target fails)")
     parser.add_argument("--starts", type=int, default=10,
@@ -412,21 +430,18 @@ def main(argv=None):
           f"15 min), {args.repeats} repeats; RSS at start {rss_mib():.1f} MiB")
 
     print(load_line())
-    plain = timed("plain", lambda: run_plain(args.days, epw_gz), args.repeats)
-    peak_after_plain = peak_rss_mib()
-    api = timed("API  ", lambda: run_api(args.days), args.repeats)
-    peak_after_api = peak_rss_mib()
-    # the same API run with the pipe's waits blocking at once (no polling first)
-    spin, child_process.SPIN_S = child_process.SPIN_S, 0.0
-    try:
-        blocking = timed("API, blocking waits", lambda: run_api(args.days), args.repeats)
-    finally:
-        child_process.SPIN_S = spin
+    times = timed_rounds({"plain": lambda: run_plain(args.days, epw_gz),
+                          "API": lambda: run_api(args.days),
+                          "API, blocking waits": lambda: run_api_blocking(args.days)},
+                         args.repeats)
+    plain, api, blocking = times.values()
+    spin = child_process.SPIN_S
     print(load_line())
 
     t_plain, t_api = statistics.median(plain[0]), statistics.median(api[0])
     c_plain, c_api = statistics.median(plain[1]), statistics.median(api[1])
-    ratio = t_api / t_plain
+    # The median of the rounds' own ratios: each round's runs met the same machine.
+    ratio = statistics.median(a / p for a, p in zip(api[0], plain[0]))
     print()
     print(f"{'':<28}{'median s':>10}{'min s':>9}{'max s':>9}{'steps/s':>10}{'CPU s':>9}")
     for label, (walls, cpus) in (("plain EnergyPlus", plain),
@@ -435,11 +450,11 @@ def main(argv=None):
         med = statistics.median(walls)
         print(f"{label:<28}{med:>10.2f}{min(walls):>9.2f}{max(walls):>9.2f}"
               f"{steps / med:>10.0f}{statistics.median(cpus):>9.2f}")
-    print(f"\nratio API / plain: {ratio:.2f} wall  (overhead {t_api - t_plain:+.2f} s, "
+    print(f"\nratio API / plain, median of the rounds': {ratio:.2f} wall (of the medians: "
+          f"{t_api / t_plain:.2f}; overhead {t_api - t_plain:+.2f} s, "
           f"{1e6 * (t_api - t_plain) / steps:+.0f} µs per step); {c_api / c_plain:.2f} on "
           "CPU time")
-    print(f"memory: peak RSS {peak_after_plain:.1f} MiB after the plain runs, "
-          f"{peak_after_api:.1f} MiB after the API runs (getrusage maxrss); "
+    print(f"memory: peak RSS {peak_rss_mib():.1f} MiB after the runs (getrusage maxrss); "
           f"RSS now {rss_mib():.1f} MiB")
     t_block, c_block = statistics.median(blocking[0]), statistics.median(blocking[1])
     print(f"with the waits blocking at once (SPIN_S = 0): {t_block / t_plain:.2f} wall, "
@@ -452,7 +467,7 @@ def main(argv=None):
         from render_readme import write_results
         rows = [[f"plain EnergyPlus, {args.days} days, median", f"{t_plain:.2f} s"],
                 ["the same days through the gymnasium API", f"{t_api:.2f} s"],
-                [f"ratio, same run (target ≤ {TARGET_RATIO}×: "
+                [f"ratio, median of the rounds' (target ≤ {TARGET_RATIO}×: "
                  f"{'met' if ok else 'not met'})", f"**{ratio:.2f}×**"],
                 ["CPU time, plain / API (both processes)", f"{c_plain:.1f} s / {c_api:.1f} s"],
                 ["the API with the pipe's waits blocking at once (`SPIN_S = 0`), same run",

@@ -5,7 +5,8 @@ takes only its own process with it: the plant's wait for an answer also watches 
 a child that dies is an error that says how it ended, never a hang.
 
 The protocol is deliberately small: every message is one ``bytes`` object
-(``Connection.send_bytes``; raw numbers, not pickles, so that a step costs tens of µs), the
+(framed as ``Connection.send_bytes`` frames it, written and read with one system call by
+:class:`_Channel`; raw numbers, not pickles, so that a step costs tens of µs), the
 empty message asks the child to stop, and the child treats a closed pipe (its parent is gone)
 the same way, noting that it was orphaned so it can clean up after itself.
 
@@ -34,6 +35,7 @@ import multiprocessing
 import os
 import select
 import signal
+import struct
 import sys
 import time
 import traceback
@@ -54,24 +56,71 @@ STOP = b""
 SPIN_S = 1e-3
 
 
-def _readiness_check(conn) -> Callable[[], bool]:
-    """A cheap "is there something to read on ``conn``?" for the polling loop.
+_HEADER = struct.Struct("!i")     # multiprocessing's own framing: a big-endian length
 
-    ``Connection.poll(0)`` builds a selector on every call (about 15 µs, which is the
-    latency it adds to each message); one ``select.poll`` object registered once answers in
-    well under a microsecond. A closed pipe counts as readable, so the read that follows
-    reports it. Where ``select.poll`` or the descriptor is missing (Windows), ``poll(0)``.
+
+class _Channel:
+    """Framed messages over a connection's descriptor, one system call each where it can.
+
+    The framing is ``Connection.send_bytes``' own (a 4-byte big-endian length, then the
+    bytes), so either end may be a plain ``Connection``. What differs is the cost: a
+    ``send_bytes``/``recv_bytes`` pair runs about 10 µs of Python a message, and
+    ``Connection.poll(0)`` builds a selector on every call (about 15 µs), each of which is
+    latency on every step; here one ``os.write``, one ``os.read`` into a buffer and one
+    ``select.poll`` object registered once. Where the descriptor cannot be used so (Windows),
+    the ``Connection``'s own methods.
     """
-    try:
-        poller = select.poll()
-        poller.register(conn.fileno(), select.POLLIN)
-    except (AttributeError, OSError, ValueError):
-        return lambda: conn.poll(0)
-    return lambda: bool(poller.poll(0))
+
+    def __init__(self, conn):
+        self.conn = conn
+        self._buffer = b""
+        try:
+            self._fd = conn.fileno()
+            self._poller = select.poll()
+            self._poller.register(self._fd, select.POLLIN)
+            self._native = sys.platform != "win32"
+        except (AttributeError, OSError, ValueError):
+            self._native = False
+
+    def readable(self) -> bool:
+        """Whether :meth:`receive` has something to read (a closed pipe counts: the read
+        reports it)."""
+        if not self._native:
+            return self.conn.poll(0)
+        return self._whole_message() or bool(self._poller.poll(0))
+
+    def send(self, message: bytes) -> None:
+        """Send one message (``OSError`` when the other end is gone)."""
+        if not self._native:
+            self.conn.send_bytes(message)
+            return
+        data = memoryview(_HEADER.pack(len(message)) + message)
+        while data:
+            data = data[os.write(self._fd, data):]
+
+    def receive(self) -> bytes:
+        """The next message, blocking until it is whole (``EOFError`` when the pipe closed)."""
+        if not self._native:
+            return self.conn.recv_bytes()
+        while not self._whole_message():
+            chunk = os.read(self._fd, 1 << 16)
+            if not chunk:
+                raise EOFError("the pipe is closed")
+            self._buffer += chunk
+        end = _HEADER.size + _HEADER.unpack_from(self._buffer)[0]
+        message, self._buffer = self._buffer[_HEADER.size:end], self._buffer[end:]
+        return message
+
+    def _whole_message(self) -> bool:
+        buffer = self._buffer
+        return (len(buffer) >= _HEADER.size
+                and len(buffer) >= _HEADER.size + _HEADER.unpack_from(buffer)[0])
 
 
 def _poll_briefly(ready: Callable[[], bool]) -> bool:
     """Poll with ``ready`` for up to :data:`SPIN_S`; whether something came to read."""
+    if ready():
+        return True
     if SPIN_S <= 0:
         return False
     deadline = time.perf_counter() + SPIN_S
@@ -138,7 +187,7 @@ class ParentLink:
         context = multiprocessing.get_context(START_METHOD)
         self.name = name
         self.conn, self._child_end = context.Pipe()
-        self._readable = _readiness_check(self.conn)
+        self._channel = _Channel(self.conn)
         # A daemon: multiprocessing terminates it when this process exits without closing it.
         self.process = context.Process(target=_bootstrap, name=name, daemon=True,
                                        args=(self._child_end, self.conn, target, args))
@@ -152,7 +201,7 @@ class ParentLink:
     def send(self, message: bytes) -> None:
         """Send one message; a child already gone is noticed by the next :meth:`receive`."""
         try:
-            self.conn.send_bytes(message)
+            self._channel.send(message)
         except OSError:
             pass
 
@@ -167,16 +216,16 @@ class ParentLink:
             The child ended without a message (its message says how).
         """
         try:
-            arrived = _poll_briefly(self._readable)
+            arrived = _poll_briefly(self._channel.readable)
         except (EOFError, OSError):
             arrived = False             # a closed pipe: the wait below says why
         ready = [self.conn] if arrived else wait([self.conn, self.process.sentinel], timeout)
         if not ready:
             raise TimeoutError(f"{self.name} did not answer within {timeout:g} s")
         # A message written just before the child exited is still read.
-        if self.conn in ready or self.conn.poll():
+        if self.conn in ready or self._channel.readable():
             try:
-                return self.conn.recv_bytes()
+                return self._channel.receive()
             except (EOFError, OSError):
                 pass
         self.process.join(5)            # the sentinel fires at exit; the status follows
@@ -217,13 +266,13 @@ class ChildLink:
     def __init__(self, conn):
         self.conn = conn
         self.orphaned = False
-        self._readable = _readiness_check(conn)
+        self._channel = _Channel(conn)
 
     def receive(self) -> bytes | None:
         """The parent's next message; None when it asks to stop or is gone."""
         try:
-            _poll_briefly(self._readable)
-            message = self.conn.recv_bytes()
+            _poll_briefly(self._channel.readable)
+            message = self._channel.receive()
         except (EOFError, OSError):
             self.orphaned = True
             return None
@@ -232,7 +281,7 @@ class ChildLink:
     def send(self, message: bytes) -> None:
         """Send one message; a parent that is gone makes the child orphaned."""
         try:
-            self.conn.send_bytes(message)
+            self._channel.send(message)
         except OSError:
             self.orphaned = True
 

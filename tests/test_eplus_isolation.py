@@ -283,3 +283,36 @@ def test_the_pipe_answers_whether_the_reply_comes_within_the_polling_or_after(
         assert _time.perf_counter() - t0 < 0.05 + spin + 1.0
     finally:
         link.close()
+
+
+def test_the_pipes_framing_keeps_messages_whole_apart_and_compatible_with_connection():
+    """Back-to-back messages come out one at a time, a message larger than one read comes
+    whole, either end may be a plain multiprocessing Connection, and a closed pipe is
+    EOFError."""
+    ours, theirs = multiprocessing.Pipe()
+    channel = child_process._Channel(ours)
+    big = bytes(range(256)) * 1200                     # 300 kB: several reads
+    theirs.send_bytes(b"first")
+    theirs.send_bytes(b"")                             # the stop message is empty
+    theirs.send_bytes(b"third")
+    assert channel.readable()
+    assert [channel.receive() for _ in range(3)] == [b"first", b"", b"third"]
+    assert not channel.readable()
+    channel.send(b"to a Connection")
+    assert theirs.recv_bytes() == b"to a Connection"
+    import threading
+    sender = threading.Thread(target=theirs.send_bytes, args=(big,))
+    sender.start()
+    assert channel.receive() == big
+    sender.join()
+    receiver = threading.Thread(target=lambda: received.append(theirs.recv_bytes()))
+    received = []
+    receiver.start()
+    channel.send(big)
+    receiver.join()
+    assert received == [big]
+    theirs.close()
+    assert channel.readable()                          # a closed pipe reads as readable
+    with pytest.raises(EOFError):
+        channel.receive()
+    ours.close()

@@ -441,7 +441,8 @@ def main(argv=None):
     t_plain, t_api = statistics.median(plain[0]), statistics.median(api[0])
     c_plain, c_api = statistics.median(plain[1]), statistics.median(api[1])
     # The median of the rounds' own ratios: each round's runs met the same machine.
-    ratio = statistics.median(a / p for a, p in zip(api[0], plain[0]))
+    rounds = [a / p for a, p in zip(api[0], plain[0])]
+    ratio = statistics.median(rounds)
     print()
     print(f"{'':<28}{'median s':>10}{'min s':>9}{'max s':>9}{'steps/s':>10}{'CPU s':>9}")
     for label, (walls, cpus) in (("plain EnergyPlus", plain),
@@ -469,6 +470,8 @@ def main(argv=None):
                 ["the same days through the gymnasium API", f"{t_api:.2f} s"],
                 [f"ratio, median of the rounds' (target ≤ {TARGET_RATIO}×: "
                  f"{'met' if ok else 'not met'})", f"**{ratio:.2f}×**"],
+                ["the rounds' ratios; the ratio of the two medians",
+                 f"{min(rounds):.2f}–{max(rounds):.2f}×; {t_api / t_plain:.2f}×"],
                 ["CPU time, plain / API (both processes)", f"{c_plain:.1f} s / {c_api:.1f} s"],
                 ["the API with the pipe's waits blocking at once (`SPIN_S = 0`), same run",
                  f"{t_block:.2f} s, {t_block / t_plain:.2f}×; CPU {c_block:.1f} s"],

@@ -211,10 +211,14 @@ def test_fused_kernel_blocks_and_threads_give_the_torch_kernels_numbers(rng):
         torch.testing.assert_close(blocks, one, rtol=0, atol=0)
     scale = torch.as_tensor(model.normalizer.delta_std, dtype=torch.float32)
     assert float(torch.max(torch.abs(one - reference) / scale)) < 1e-5
-    # each candidate's prediction is its own: reversing the candidates reverses the result
+    # each candidate's prediction is its own: reversing the candidates reverses the result,
+    # to float32 rounding (a candidate's place in its block decides whether the vectorised
+    # loop or its remainder computes it, and OpenBLAS's edge tiles round differently; on
+    # some CPUs that is a last-bit difference, about 2e-7 relative); mixing candidates up
+    # would differ by far more
     back = model.rollout(s[:19], a[:19], s[19], actions.flip(0), action_columns=slice(5, 9),
                          kernel="fused")
-    torch.testing.assert_close(back.flip(0), one, rtol=0, atol=0)
+    torch.testing.assert_close(back.flip(0), one, rtol=1e-6, atol=0)
 
 
 @pytest.mark.parametrize("kernel", ["fused", "torch"])

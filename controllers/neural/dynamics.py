@@ -684,19 +684,23 @@ class DynamicsModel(nn.Module):
         def arr(t):
             return np.ascontiguousarray(t.detach().cpu().numpy(), dtype=np.float32)
 
+        weights = wt.get("fused")       # kept with the weights' cache entry: same lifetime
+        if weights is None or weights["use_last"] != last:
+            weights = wt["fused"] = {
+                "in_mean": arr(wt["in_mean"][:n_s, 0]), "in_scale": arr(wt["in_scale"][:n_s, 0]),
+                "w_x1": arr(torch.cat([wt["w_ih"], wt["bias"]], dim=1)), "w_hh": arr(wt["w_hh"]),
+                "w_att": arr(wt["w_att"][0]), "w_ctx": arr(wt["w_head"][:, :nh]),
+                "w_last": arr(wt["w_head"][:, nh:]) if last else np.zeros((n_s, nh), np.float32),
+                "use_last": last, "b_head": arr(wt["b_head"][:, 0]),
+                "delta_std": arr(wt["delta_std"][:, 0]),
+                "delta_mean": arr(wt["delta_mean"][:, 0])}
         return {
+            **weights,
             "s0": arr(s0), "a_raw": arr(a_fm), "a_norm": arr(a_norm),
-            "in_mean": arr(wt["in_mean"][:n_s, 0]), "in_scale": arr(wt["in_scale"][:n_s, 0]),
-            "w_x1": arr(torch.cat([wt["w_ih"], wt["bias"]], dim=1)), "w_hh": arr(wt["w_hh"]),
             "hh0": arr(wt["w_hh"] @ h0), "c0": arr(c0), "z0": arr(z0[:, 0]),
             "S0": arr(S0[:, :, 0]),
             "m0": np.zeros(H, np.float32) if m0 is None else arr(m0[:, 0]),
-            "fixed_shift": m0 is None, "w_att": arr(wt["w_att"][0]),
-            "w_ctx": arr(wt["w_head"][:, :nh]),
-            "w_last": arr(wt["w_head"][:, nh:]) if last else np.zeros((n_s, nh), np.float32),
-            "use_last": last, "b_head": arr(wt["b_head"][:, 0]),
-            "delta_std": arr(wt["delta_std"][:, 0]), "delta_mean": arr(wt["delta_mean"][:, 0]),
-            "act_lo": lo, "act_hi": max(lo, hi),
+            "fixed_shift": m0 is None, "act_lo": lo, "act_hi": max(lo, hi),
         }
 
 

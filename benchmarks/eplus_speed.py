@@ -413,7 +413,8 @@ def main(argv=None):
     parser.add_argument("--days", type=int, default=365, help="simulated days (default 365)")
     parser.add_argument("--results", action="store_true",
                         help="write benchmarks/results/eplus_speed.json")
-    parser.add_argument("--repeats", type=int, default=3, help="rounds, one run of each kind per round (default 3)")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="rounds, one run of each kind per round (default 3)")
     parser.add_argument("--profile", action="store_true",
                         help="also diagnose and cProfile (always done when the target fails)")
     parser.add_argument("--starts", type=int, default=10,

@@ -21,10 +21,10 @@ the mixed-air node, less the fan's heat). An action of ``None``
 (:meth:`DataCenterEplusPlant.step_building_control`) writes nothing: the building's own
 set-point managers, thermostats and VAV boxes run it. The zone temperatures must be read
 after the zone reporting: read after the system timestep's, they are the step before's.
-The pipe is :mod:`plants.child_process`'s. A fresh process, EnergyPlus state and output folder serve each episode and are deleted afterwards; a
-severe or fatal EnergyPlus error becomes :class:`EnergyPlusError` with the tail of the error
-file, and so does EnergyPlus's process dying (a segfault on a malformed model: the message says
-how it ended); the plant's waits for EnergyPlus have a timeout; :meth:`close` stops a running
+The pipe is :mod:`plants.child_process`'s. A fresh process, EnergyPlus state and output
+folder serve each episode and are deleted afterwards; a severe or fatal EnergyPlus error
+becomes :class:`EnergyPlusError` with the tail of the error file, and so does EnergyPlus's
+process dying (a segfault on a malformed model: the message says how it ended); the plant's waits for EnergyPlus have a timeout; :meth:`close` stops a running
 simulation and its process. The output folder is removed on close, on an error, on Ctrl-C or
 ``SystemExit`` at any point (start-up included), and by the child itself when the plant's
 process is gone.

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import tempfile
 import textwrap
+import threading
 import time
 
 import numpy as np
@@ -300,13 +301,12 @@ def test_the_pipes_framing_keeps_messages_whole_apart_and_compatible_with_connec
     assert not channel.readable()
     channel.send(b"to a Connection")
     assert theirs.recv_bytes() == b"to a Connection"
-    import threading
     sender = threading.Thread(target=theirs.send_bytes, args=(big,))
     sender.start()
     assert channel.receive() == big
     sender.join()
-    receiver = threading.Thread(target=lambda: received.append(theirs.recv_bytes()))
     received = []
+    receiver = threading.Thread(target=lambda: received.append(theirs.recv_bytes()))
     receiver.start()
     channel.send(big)
     receiver.join()

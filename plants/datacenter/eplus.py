@@ -554,9 +554,8 @@ class _EnergyPlusRun:
         if missing:
             raise EnergyPlusError("the EnergyPlus model lacks what the data-center plant "
                                   "drives: " + "; ".join(missing))
-        self.handles = {"variables": variables, "nodes": nodes, "mixed": mixed,
-                        "fans": fans, "schedule": schedule}
-        # What a step writes, per zone: its set-point nodes, its mixed-air node and the
+        self.handles = {"variables": variables, "fans": fans, "schedule": schedule}
+        # What the predictor writes, per zone: its set-point nodes, its mixed-air node and the
         # variable of its fan's power (for the fan's heat).
         self._zones = tuple((tuple(nodes[i]), mixed[i], variables[5 + i]) for i in range(2))
         self._pack = struct.Struct(f"=c{len(variables)}d").pack    # _OBS and the values

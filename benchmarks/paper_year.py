@@ -9,11 +9,18 @@ training's wall time, from the controller's ``reports``, against the dataset's s
 (plant, safety layer, exploration, recording). Retraining cost is bounded by the FIFO: once it
 holds 120 days, each retraining sees the same number of windows.
 
+With ``--cities`` the paper's four cities (or any list) run instead through
+:func:`toolkit.sweep` on a dask ``LocalCluster`` of ``--workers`` single-threaded worker
+processes (``mbrl`` with one torch thread each, ``rule-based`` beside it for the saving), into
+a result store (``--store``) that a stopped run resumes from; reported: the sweep's wall time
+and each city's KPIs, decision time and learning time.
+
 Usage::
 
     python benchmarks/paper_year.py                       # SF, 65 + 365 days, 2 threads
     python benchmarks/paper_year.py --days 14 --city Chicago
     python benchmarks/paper_year.py --results             # also write results/paper_year.json
+    python benchmarks/paper_year.py --cities SF,Golden,Chicago,Sterling --workers 2 --results
 """
 from __future__ import annotations
 
@@ -41,9 +48,18 @@ def main(argv=None) -> int:
     parser.add_argument("--days", type=float, default=365.0, help="scored days (paper: 365)")
     parser.add_argument("--init-days", type=int, default=65)
     parser.add_argument("--threads", type=int, default=2, help="torch threads of mbrl")
+    parser.add_argument("--cities", default=None,
+                        help="comma-separated: run these cities on a dask LocalCluster instead")
+    parser.add_argument("--workers", type=int, default=2, help="dask worker processes")
+    parser.add_argument("--store", default=None,
+                        help="result store of the --cities sweep (default: a fresh temporary "
+                             "directory)")
     parser.add_argument("--results", action="store_true",
-                        help="write benchmarks/results/paper_year.json")
+                        help="write benchmarks/results/paper_year.json (with --cities: "
+                             "paper_year_cities.json)")
     args = parser.parse_args(argv)
+    if args.cities:
+        return four_cities(args)
     size = reproduction.get_size("full")
     options = dict(size.mbrl, init_steps=args.init_days * 96, threads=args.threads)
     repeat = args.init_days + args.days > 365
@@ -117,6 +133,72 @@ def main(argv=None) -> int:
                              f"the end; {100 * stolen:.1f} % of the CPU time was stolen by "
                              "the hypervisor."))
     return 0 if ok or not paper else 1
+
+
+def four_cities(args) -> int:
+    """``--cities``: every city's 65 + 365 days through :func:`toolkit.sweep` on dask."""
+    import logging
+    import tempfile
+
+    from dask.distributed import Client, LocalCluster
+
+    cities = [c.strip() for c in args.cities.split(",") if c.strip()]
+    size = reproduction.get_size("full")
+    options = dict(size.mbrl, init_steps=args.init_days * 96, threads=1)
+    repeat = args.init_days + args.days > 365
+    grid = {"plant": "datacenter",
+            "controllers": [{"name": "mbrl", "options": options}, "rule-based"],
+            "scenarios": [{"city": c, "days": args.days, "train_days": args.init_days,
+                           **({"plant_options": {"repeat_weather": True}} if repeat else {})}
+                          for c in cities]}
+    store = args.store or tempfile.mkdtemp(prefix="paper-year-cities-")
+    load0 = os.getloadavg()
+    print(f"mbrl, paper's sizes {options}, {cities}, {args.init_days} + {args.days:g} days, "
+          f"{args.workers} dask workers of 1 thread; store {store}; load average "
+          f"{load0[0]:.2f}", flush=True)
+    ticks = cpu_ticks()
+    started = time.perf_counter()
+    with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
+                      dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
+            Client(cluster) as client:
+        results = toolkit.sweep(grid, store, executor=client.get_executor())
+    wall = time.perf_counter() - started
+    stolen = steal_share(ticks, cpu_ticks())
+    load1 = os.getloadavg()
+    table = results.table
+    rows = []
+    for city in cities:
+        here = table[table["scenario"].str.startswith(city)]
+        mbrl = here[here["controller"] == "mbrl"].iloc[0]
+        base = here[here["controller"] == "rule-based"].iloc[0]
+        saving = 100 * (1 - mbrl["daily_avg_power_kw"] / base["daily_avg_power_kw"])
+        rows.append([city, f"{mbrl['daily_avg_power_kw']:.2f}",
+                     f"{base['daily_avg_power_kw']:.2f}", f"{saving:.1f} %",
+                     f"{mbrl['tvr']:.4f}", f"{mbrl['decision_ms_mean']:.1f}",
+                     f"{mbrl['learn_s'] / 60:.1f}", f"{mbrl['wall_s'] / 60:.1f}"])
+        print(f"{city}: mbrl {rows[-1][1]} kW, rule-based {rows[-1][2]} kW ({rows[-1][3]} "
+              f"saving), TVR {rows[-1][4]}; decisions {rows[-1][5]} ms on average, learning "
+              f"{rows[-1][6]} min, rollout {rows[-1][7]} min", flush=True)
+    print(f"sweep wall time {wall / 60:.1f} min on {args.workers} workers; "
+          f"{100 * stolen:.1f} % of the CPU time stolen; load average at the end "
+          f"{load1[0]:.2f}")
+    if args.results:
+        command = (f"python benchmarks/paper_year.py --cities {','.join(cities)} --workers "
+                   f"{args.workers} --results")
+        write_results(
+            "paper_year_cities", order=73.5, section="Speed",
+            title="The paper's year in four cities, on a dask LocalCluster", command=command,
+            columns=["city", "mbrl, kW", "rule-based, kW", "saving", "TVR",
+                     "decision, mean ms", "learning, min", "rollout, min"], rows=rows,
+            description=(f"`mbrl` at the paper's sizes (1 torch thread per worker), "
+                         f"{args.init_days} learning days then {args.days:g} scored days per "
+                         f"city, and `rule-based` on the same days, through `toolkit.sweep` "
+                         f"on a dask `LocalCluster` of {args.workers} single-threaded "
+                         f"worker processes."),
+            notes=(f"Wall time of the whole sweep: {wall / 60:.1f} min. Load average "
+                   f"{load0[0]:.2f} at the start, {load1[0]:.2f} at the end; "
+                   f"{100 * stolen:.1f} % of the CPU time was stolen by the hypervisor."))
+    return 0
 
 
 if __name__ == "__main__":

@@ -122,7 +122,12 @@ class SafeExplorationController(BaseController):
     guard_steps : int
         Steps of this episode in which the guard scaled the excitation down.
     fallback_steps : int
-        Steps in which exploration had stopped and PID acted alone.
+        Steps in which exploration had stopped and PID acted alone, or a non-finite
+        observation held the previous action.
+    fallback_counts : dict
+        ``fallback_steps`` by kind, as :func:`toolkit.compare` reports them
+        (``fallback_<kind>_steps``): ``"pid"`` (exploration stopped, PID alone) and
+        ``"hold"`` (a non-finite observation: the previous action held).
     """
 
     name = "safe-exploration"
@@ -185,7 +190,12 @@ class SafeExplorationController(BaseController):
         self._last_y = None
         self._k = 0
         self._exploring = True
-        self.guard_steps = self.fallback_steps = 0
+        self.guard_steps = self.fallback_steps = self._held_steps = 0
+
+    @property
+    def fallback_counts(self) -> dict:
+        """``{"pid", "hold": steps}`` since :meth:`reset` (see the class's attributes)."""
+        return {"pid": self.fallback_steps - self._held_steps, "hold": self._held_steps}
 
     def _envelope_of(self, spec, zone: str) -> tuple[float, float, float]:
         """``(low, high, margin)`` for ``zone``, checked against the band and physics."""
@@ -234,6 +244,7 @@ class SafeExplorationController(BaseController):
         self._k += 1
         if not np.all(np.isfinite(y)):
             self.fallback_steps += 1    # nothing to guard with: hold, do not feed PID a NaN
+            self._held_steps += 1
             self._last_y = None
             return np.clip(prev, spec.low, spec.high)
         trend = np.zeros_like(y) if self._last_y is None else y - self._last_y

@@ -68,6 +68,7 @@ def test_falls_back_and_counts_when_the_envelope_cannot_be_held():
         assert np.all((action >= SPEC.low) & (action <= SPEC.high))
         expected = pid.act(step.obs, step.info)
     assert ctrl.fallback_steps == 96
+    assert ctrl.fallback_counts == {"pid": 96, "hold": 0}
     np.testing.assert_allclose(action, expected)    # PID alone, no excitation
 
 
@@ -87,8 +88,9 @@ def test_non_finite_observation_holds_the_previous_action():
     prev = np.array(SPEC.nominal_action)
     obs = np.array([20.0, np.nan, 23.0, 9e4, 2e4])
     np.testing.assert_array_equal(ctrl.act(obs, {"previous_action": prev}), prev)
-    assert ctrl.fallback_steps == 1
+    assert ctrl.fallback_steps == 1 and ctrl.fallback_counts == {"pid": 0, "hold": 1}
     assert np.all(np.isfinite(ctrl.act(np.full(3, 1.0), {})))     # wrong shape: held too
+    assert ctrl.fallback_counts == {"pid": 0, "hold": 2}
 
 
 def test_seeded_from_reset():

@@ -5,6 +5,7 @@ import dataclasses
 import pickle
 
 import numpy as np
+import pandas as pd
 import pytest
 
 import controllers
@@ -132,6 +133,7 @@ def test_ipopt_failure_falls_back_and_names_the_status():
     actions = _drive(env, ctrl, 3)
     _assert_safe(env.plant_spec, actions)
     assert ctrl.fallbacks == 3
+    assert ctrl.fallback_counts == {"slack": 0, "plan": 0, "hold": 3}
     assert ctrl.last_status == "Maximum_Iterations_Exceeded"
     assert all(ctrl.log["fallback"])
     # No plan ever: the previous action is held.
@@ -141,6 +143,22 @@ def test_ipopt_failure_falls_back_and_names_the_status():
     result = toolkit.rollout("datacenter", NonlinearMPCController(max_iter=1, horizon=6),
                              toolkit.Scenario(city="SF", days=0.1))
     assert len(result.trajectory) == env.n_steps
+
+
+def test_fallback_counts_reach_the_kpi_table_as_integers(tmp_path):
+    failing = NonlinearMPCController(max_iter=1, horizon=6)
+    res = toolkit.compare(controllers=["rule-based", failing],
+                          scenarios=toolkit.Scenario(city="SF", days=0.1), progress=False)
+    table = res.table.set_index("controller")
+    steps = int(table.loc[failing.name, "steps"])
+    assert table.loc[failing.name, "fallback_hold_steps"] == steps
+    assert table.loc[failing.name, "fallback_plan_steps"] == 0
+    assert table["fallback_hold_steps"].dtype == "Int64"
+    assert table["fallback_hold_steps"].isna()["rule-based"]     # no such notion: not 0
+    res.save(tmp_path)
+    written = pd.read_csv(tmp_path / "kpis.csv", dtype=str).set_index("controller")
+    assert written.loc[failing.name, "fallback_hold_steps"] == str(steps)     # not "10.0"
+    assert written.loc[failing.name, "fallback_plan_steps"] == "0"
 
 
 def test_solver_exception_uses_the_shifted_plan():
@@ -168,10 +186,12 @@ def test_solver_exception_uses_the_shifted_plan():
         assert ctrl.last_status.startswith("exception: RuntimeError: solver exploded")
         obs, _, _, _, info = env.step(a)
     assert ctrl.fallbacks == 2
+    assert (ctrl.fallback_counts["plan"], ctrl.fallback_counts["hold"]) == (2, 0)
     # A forecast with NaN is refused before ipopt sees it.
     info["forecast"] = np.full((8, 4), np.nan)
     ctrl.act(obs, info)
     assert ctrl.last_status == "bad forecast" and ctrl.fallbacks == 3
+    assert ctrl.fallback_counts["plan"] == 3       # the plan's third step: still one left
 
 
 def test_unreachable_band_is_absorbed_by_the_slack():
@@ -186,7 +206,7 @@ def test_unreachable_band_is_absorbed_by_the_slack():
     actions = _drive(env, ctrl, 3, spec=spec)
     _assert_safe(spec, actions)
     assert ctrl.fallbacks == 0
-    assert ctrl.slack_steps == 3
+    assert ctrl.slack_steps == 3 == ctrl.fallback_counts["slack"]
     assert max(ctrl.log["slack"]) > 10.0
     # It does the best it can: the west supply goes to its lowest, as fast as allowed.
     assert actions[-1][0][0] == pytest.approx(spec.nominal_action[0] - 3.0)

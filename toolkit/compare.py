@@ -91,8 +91,8 @@ def run_task(task: RolloutTask, progress=None) -> TaskOutcome:
     ``learn_peak_temp`` (:func:`toolkit.metrics.learning_kpis`) from the learning steps (NaN
     without learning days). A controller that counts its fallbacks (``fallback_counts``, see
     :mod:`toolkit.rollout`) adds ``fallback_<kind>_steps`` columns, its scored steps of each
-    kind; in a table, controllers without such counts get NaN there (they have no such
-    notion: 0 would say they never fell back).
+    kind; in a table (integers, pandas ``Int64``), controllers without such counts get
+    ``<NA>`` there (they have no such notion: 0 would say they never fell back).
     """
     controller = task.build_controller()
     result = rollout(task.plant, controller, task.scenario, progress=progress, label=task.label)
@@ -318,6 +318,9 @@ def assemble(tasks: list[RolloutTask], outcomes: Mapping[int, TaskOutcome], erro
     table = pd.DataFrame(rows, columns=None if rows else ID_COLUMNS)
     if rows:
         table = metrics.add_regret(table)
+        # counts stay integers where some controllers have none (NaN would make them floats)
+        for column in filter(metrics.is_fallback_column, table.columns):
+            table[column] = table[column].astype("Int64")
     trajs = [outcomes[i].trajectory for i in done]
     trajectories = pd.concat(trajs, ignore_index=True) if trajs else pd.DataFrame()
     specs = {outcomes[i].spec.name: outcomes[i].spec for i in done}

@@ -24,9 +24,10 @@ as BOPTEST's KPIs):
   pairs (kg/s on the data center).
 - ``clipped_steps``: steps where the safety layer changed the requested action.
 - ``fallback_<kind>_steps`` (``fallback_slack_steps``): scored steps in which the controller
-  fell back, by kind, as it counted them (its ``fallback_counts``; the linear MPC's kinds
-  are ``slack``, ``plan`` and ``hold``), put in the table by :func:`toolkit.compare.run_task`;
-  NaN for controllers that keep no such counts.
+  fell back, by kind, as it counted them (its ``fallback_counts``; the linear and nonlinear
+  MPCs' kinds are ``slack``, ``plan`` and ``hold``, ``safe-exploration``'s ``pid`` and
+  ``hold``), put in the table by :func:`toolkit.compare.run_task` as integers (pandas
+  ``Int64``); missing (``<NA>``) for controllers that keep no such counts.
 - ``decision_ms_mean``, ``decision_ms_p95``: controller ``act`` time, milliseconds.
 - (``learn_s``, the controller's ``observe`` time over the learning and scored periods, is
   timed by :func:`toolkit.rollout` and put in the table by :func:`toolkit.compare.run_task`.)

@@ -258,6 +258,11 @@ class NonlinearMPCController(BaseController):
         Steps where the solution was not usable and the fallback plan was applied.
     slack_steps : int
         Steps whose applied plan needed comfort slack at its first step (band unreachable).
+    fallback_counts : dict
+        The same counts by kind, as :func:`toolkit.compare` reports them
+        (``fallback_<kind>_steps``, the linear MPC's kinds): ``"slack"`` (``slack_steps``),
+        ``"plan"`` (the shifted last plan played) and ``"hold"`` (no plan left: the previous
+        action held); ``"plan"`` and ``"hold"`` add up to ``fallbacks``.
     last_status : str
         ipopt's ``return_status`` of the last solve (or ``"exception: ..."``, ``"bad state"``,
         ``"bad forecast"``).
@@ -315,7 +320,15 @@ class NonlinearMPCController(BaseController):
         self.forecast_steps = int(self.horizon) if self.horizon is not None else 0
         self.fallbacks = 0
         self.slack_steps = 0
+        self._held_steps = 0
         self.last_status = None
+
+    @property
+    def fallback_counts(self) -> dict:
+        """``{"slack", "plan", "hold": steps}`` since :meth:`reset` (see the class's
+        attributes)."""
+        return {"slack": self.slack_steps, "plan": self.fallbacks - self._held_steps,
+                "hold": self._held_steps}
 
     # ------------------------------------------------------------------------ design
     def reset(self, spec, model=None, seed=None):
@@ -377,6 +390,7 @@ class NonlinearMPCController(BaseController):
         self._measured = list(model.measured_states)
         self.fallbacks = 0
         self.slack_steps = 0
+        self._held_steps = 0
         self.last_status = None
         self.plan = None
         self.predicted_states = None
@@ -791,6 +805,7 @@ class NonlinearMPCController(BaseController):
                 proposal = self.plan[self._plan_age]
             else:
                 proposal = u_prev
+                self._held_steps += 1
         lo, hi = feasible_interval(spec, u_prev)
         action = np.clip(np.where(np.isfinite(proposal), proposal, u_prev), lo, hi)
         if self.timing == "end" and self._x is not None and not fallback:

@@ -42,6 +42,7 @@ from plants.spec import PlantSpec
 
 from .loop import RolloutError, steps
 from .scenario import Scenario
+from .allocator import memory_kept
 from .threads import ROLLOUT_BLAS_THREADS, blas_threads, torch_threads
 from .trajectory import TrajectoryRecorder
 
@@ -211,8 +212,9 @@ def rollout(plant, controller, scenario: Scenario | None = None, *,
         returns a non-finite observation or reward (which would corrupt every KPI); the
         message names the controller, scenario and step.
     """
-    # Small linear algebra on one BLAS thread, from the controller's design (reset) on.
-    with blas_threads(ROLLOUT_BLAS_THREADS):
+    # Small linear algebra on one BLAS thread, from the controller's design (reset) on; on a
+    # worker set to return freed memory at once (dask's), freed memory kept for reuse.
+    with blas_threads(ROLLOUT_BLAS_THREADS), memory_kept():
         return _rollout(plant, controller, scenario, progress, label)
 
 

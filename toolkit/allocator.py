@@ -7,9 +7,10 @@ otherwise grows to the sizes a program frees), so every array or tensor of 128 k
 is then a fresh ``mmap`` whose pages fault in, zeroed, when first touched, and an
 ``munmap`` when freed. A learner allocates such arrays all the time: the planner's
 candidates and predictions, the training batches' LSTM gates. Measured on a 2-core
-machine with that variable set (``benchmarks/worker_allocator.py``): an epoch of
-``mbrl``'s training at the paper's size took about twice as long, and a planning decision
-spent 16 ms in the kernel.
+machine with that variable set (``benchmarks/worker_allocator.py``, one process, medians):
+an epoch of ``mbrl``'s training at the paper's size took 1.9–2.2× as long as in a plain
+process, and a planning decision 1.2×; two such workers side by side ran a city's year at
+about 109 ms a step.
 
 :func:`toolkit.rollout` therefore runs inside :func:`memory_kept`: where the environment
 sets ``MALLOC_TRIM_THRESHOLD_`` and the C library is glibc, the trim threshold is raised

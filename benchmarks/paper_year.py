@@ -60,11 +60,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.cities:
         return four_cities(args)
-    size = reproduction.get_size("full")
-    options = dict(size.mbrl, init_steps=args.init_days * 96, threads=args.threads)
-    repeat = args.init_days + args.days > 365
+    options, plant_options = paper_setup(args, threads=args.threads)
     scenario = toolkit.Scenario(city=args.city, days=args.days, train_days=args.init_days,
-                                plant_options={"repeat_weather": True} if repeat else {})
+                                plant_options=plant_options)
     load0 = os.getloadavg()
     print(f"mbrl, paper's sizes {options}, {args.city}, {args.init_days} + {args.days:g} days; "
           f"load average {load0[0]:.2f}", flush=True)
@@ -135,6 +133,15 @@ def main(argv=None) -> int:
     return 0 if ok or not paper else 1
 
 
+def paper_setup(args, threads: int) -> tuple[dict, dict]:
+    """``mbrl``'s options at the paper's sizes and the plant's options for ``args``' days (the
+    weather repeats when learning and scoring pass the year's end)."""
+    options = dict(reproduction.get_size("full").mbrl, init_steps=args.init_days * 96,
+                   threads=threads)
+    repeat = args.init_days + args.days > 365
+    return options, ({"repeat_weather": True} if repeat else {})
+
+
 def four_cities(args) -> int:
     """``--cities``: every city's 65 + 365 days through :func:`toolkit.sweep` on dask."""
     import logging
@@ -143,13 +150,11 @@ def four_cities(args) -> int:
     from dask.distributed import Client, LocalCluster
 
     cities = [c.strip() for c in args.cities.split(",") if c.strip()]
-    size = reproduction.get_size("full")
-    options = dict(size.mbrl, init_steps=args.init_days * 96, threads=1)
-    repeat = args.init_days + args.days > 365
+    options, plant_options = paper_setup(args, threads=1)
     grid = {"plant": "datacenter",
             "controllers": [{"name": "mbrl", "options": options}, "rule-based"],
             "scenarios": [{"city": c, "days": args.days, "train_days": args.init_days,
-                           **({"plant_options": {"repeat_weather": True}} if repeat else {})}
+                           **({"plant_options": plant_options} if plant_options else {})}
                           for c in cities]}
     store = args.store or tempfile.mkdtemp(prefix="paper-year-cities-")
     load0 = os.getloadavg()

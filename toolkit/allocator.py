@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import os
 import sys
 from typing import Iterator, Mapping
@@ -40,8 +41,9 @@ KEPT_MMAP_BYTES = 32 << 20
 _GLIBC_MMAP_DEFAULT = 128 << 10
 
 
+@functools.cache
 def _mallopt():
-    """glibc's ``mallopt``, or None where the C library is not glibc."""
+    """glibc's ``mallopt``, or None where the C library is not glibc (looked up once)."""
     if not sys.platform.startswith("linux"):
         return None
     try:

@@ -318,9 +318,6 @@ def assemble(tasks: list[RolloutTask], outcomes: Mapping[int, TaskOutcome], erro
     table = pd.DataFrame(rows, columns=None if rows else ID_COLUMNS)
     if rows:
         table = metrics.add_regret(table)
-        # counts stay integers where some controllers have none (NaN would make them floats)
-        for column in filter(metrics.is_fallback_column, table.columns):
-            table[column] = table[column].astype("Int64")
     trajs = [outcomes[i].trajectory for i in done]
     trajectories = pd.concat(trajs, ignore_index=True) if trajs else pd.DataFrame()
     specs = {outcomes[i].spec.name: outcomes[i].spec for i in done}

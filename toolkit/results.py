@@ -64,7 +64,10 @@ class Results:
 
     def __init__(self, table: pd.DataFrame, trajectories: pd.DataFrame,
                  errors: dict | None = None, specs: dict | None = None):
-        self.table = table
+        # fallback counts stay integers where some controllers have none (NaN would make
+        # them floats), however the table was made or read back
+        counts = {c: "Int64" for c in table.columns if is_fallback_column(c)}
+        self.table = table.astype(counts) if counts else table
         self.trajectories = trajectories
         self.errors = dict(errors or {})
         self.specs = dict(specs or {})
